@@ -1,0 +1,1 @@
+"""flexbench mujoco backend (work in progress)."""

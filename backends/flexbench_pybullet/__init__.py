@@ -1,0 +1,1 @@
+"""flexbench pybullet backend (work in progress)."""

@@ -1,0 +1,1 @@
+"""flexbench sapien backend (work in progress)."""

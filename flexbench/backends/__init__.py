@@ -1,0 +1,35 @@
+"""Backend registry: simulator adapters are found through the `flexbench.backends` entry-point group."""
+
+from __future__ import annotations
+
+from importlib.metadata import entry_points
+
+from flexbench.backends.base import Backend, BackendError, SimConfig
+
+__all__ = ["Backend", "BackendError", "SimConfig", "available_backends", "load_backend", "make_backend"]
+
+ENTRY_POINT_GROUP = "flexbench.backends"
+
+
+def available_backends() -> list[str]:
+    """Names of every registered backend (installed or not importable: `load_backend` tells which)."""
+    return sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
+
+
+def load_backend(name: str) -> type[Backend]:
+    """The Backend class registered under `name`; a clear BackendError when unknown or broken."""
+    eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    if name not in eps:
+        raise BackendError(f"unknown backend {name!r}; installed backends: {', '.join(sorted(eps)) or 'none'}")
+    try:
+        cls = eps[name].load()
+    except ImportError as exc:
+        raise BackendError(f"backend {name!r} is registered but cannot be imported: {exc}") from exc
+    if not (isinstance(cls, type) and issubclass(cls, Backend)):
+        raise BackendError(f"entry point {name!r} -> {eps[name].value} is not a flexbench Backend subclass")
+    return cls
+
+
+def make_backend(name: str, config: SimConfig | None = None) -> Backend:
+    """Instantiate the backend registered under `name`."""
+    return load_backend(name)(config)
