@@ -1,0 +1,10 @@
+"""CLI: evaluate (placeholder until its issue lands; replaced by the real command)."""
+
+import typer
+
+def evaluate() -> None:
+    """Not implemented yet."""
+    typer.echo("not implemented yet", err=True)
+    raise typer.Exit(2)
+
+
