@@ -1,0 +1,43 @@
+"""Batched pose helpers shared by the core: quaternions are (w, x, y, z), poses are (x, y, z, qw, qx, qy, qz).
+
+Every function takes arrays with any leading batch shape and never imports a simulator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) in w, x, y, z order (normalised here)."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4), w, x, y, z order (no matrices built)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def transform_points(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """World positions (..., 3) of frame-local points (..., 3) under poses (..., 7) = x, y, z, qw, qx, qy, qz."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return poses[..., :3] + quat_rotate(poses[..., 3:7], points)
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """Rotation (3, 3) by `yaw` rad about the world z axis (the base-pose convention of flexbench scenes)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
