@@ -1,0 +1,116 @@
+"""The MuJoCo backend: N articulated-object instances in one MjModel, driven by generalized joint forces.
+
+A world force F held at a world point p for a control step is, for a welded base, the constant generalized force
+tau = F . dp/dq on the target joint: F . a (prismatic) or ((p - o) x F) . a (revolute), with a the joint axis and
+o a point on it, both in the world (what mj_applyFT would compute). It is written into qfrc_applied once per
+control step and cleared after it. The axes and anchors are constant for a welded base: they are read from
+MuJoCo (xaxis, xanchor) once after build and after every base-pose change.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from flexbench.backends.base import Backend, BackendError, SimConfig
+from flexbench.objects.model import ArticulatedObject
+from flexbench_mujoco.scene import SceneIndex, build_model, yaw_quat
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices of the rows of `v` (N, 3): skew(v)[i] @ p == cross(v[i], p)."""
+    s = np.zeros((len(v), 3, 3))
+    s[:, 0, 1], s[:, 0, 2], s[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    s[:, 1, 0], s[:, 2, 0], s[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return s
+
+
+class MujocoBackend(Backend):
+    """flexbench on MuJoCo 3.9 (see flexbench_mujoco.scene for the model's construction choices)."""
+
+    name = "mujoco"
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        super().__init__(config)
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+
+    @staticmethod
+    def simulator_version() -> str:
+        return f"mujoco {mujoco.__version__}"
+
+    def _build(self, objects: list[ArticulatedObject], poses: np.ndarray) -> None:
+        self.model, self.index = build_model(objects, poses, self.config)
+        self.data = mujoco.MjData(self.model)
+        n = len(objects)
+        idx = self.index
+        self._revolute = np.array([sm.joint_type == "revolute" for sm in idx.sim_models])
+        self._jnt = np.array([self.model.dof_jntid[d] for d in idx.dof_adr], dtype=np.int64)
+        self._tau = np.zeros(n)
+        self._tau_point = np.zeros(n)
+        self._jac = np.zeros((n, 3))
+        self._q, self._qd = np.zeros(n), np.zeros(n)
+        self._pose = np.zeros((n, 7))
+        self._xpos, self._xquat = np.zeros((n, 3)), np.zeros((n, 4))
+        self.data.qpos[idx.qpos_adr] = [sm.lower for sm in idx.sim_models]
+        self._refresh_axes()
+
+    def _refresh_axes(self) -> None:
+        """Recompute world axes/anchors (constant while bases stay put) and every read."""
+        mujoco.mj_kinematics(self.model, self.data)
+        axis = self.data.xaxis[self._jnt]
+        anchor = self.data.xanchor[self._jnt]
+        rev = self._revolute[:, None]
+        # tau = F . (c + A p): c = a (prismatic) or -a x o (revolute); A = skew(a) (revolute) or 0.
+        self._jac_const = np.where(rev, -np.cross(axis, anchor), axis)
+        self._jac_point = skew(np.where(rev, axis, 0.0))
+        self._read()
+
+    def _read(self) -> None:
+        """Copy joint state and target-link poses of the current MjData into the read buffers."""
+        idx, d = self.index, self.data
+        np.take(d.qpos, idx.qpos_adr, out=self._q)
+        np.take(d.qvel, idx.dof_adr, out=self._qd)
+        np.take(d.xpos, idx.moving_body, axis=0, out=self._xpos)
+        np.take(d.xquat, idx.moving_body, axis=0, out=self._xquat)
+        self._pose[:, :3] = self._xpos
+        self._pose[:, 3:] = self._xquat
+
+    def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
+        bodies = self.index.static_body[ids]
+        self.model.body_pos[bodies] = poses[:, :3]
+        self.model.body_quat[bodies] = yaw_quat(poses[:, 3])
+        self._refresh_axes()
+
+    def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        self.data.qpos[self.index.qpos_adr[ids]] = q
+        self.data.qvel[self.index.dof_adr[ids]] = qd
+        self.data.qacc_warmstart[self.index.dof_adr[ids]] = 0.0
+        mujoco.mj_kinematics(self.model, self.data)
+        self._read()
+
+    def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
+        np.einsum("nij,nj->ni", self._jac_point, points, out=self._jac)
+        self._jac += self._jac_const
+        np.einsum("ni,ni->n", forces, self._jac, out=self._tau)
+        self.data.qfrc_applied[self.index.dof_adr] = self._tau
+
+    def step(self) -> None:
+        if self.data is None:
+            raise BackendError("step() called before build()")
+        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        self.data.qfrc_applied[self.index.dof_adr] = 0.0
+        mujoco.mj_kinematics(self.model, self.data)
+        self._read()
+
+    def joint_positions(self) -> np.ndarray:
+        return self._q
+
+    def joint_velocities(self) -> np.ndarray:
+        return self._qd
+
+    def link_poses(self) -> np.ndarray:
+        return self._pose
+
+    def close(self) -> None:
+        self.model = self.data = None

@@ -1,0 +1,173 @@
+"""Build one MjModel holding N instances of articulated objects, programmatically through `mujoco.MjSpec`.
+
+Layout (depth-first body order): world, then per instance i a `static_i` body (child of the world, no joint:
+welded) at the base pose, holding the static hulls, and its child `moving_i` at the joint frame, holding the
+moving hulls, on one slide/hinge joint `joint_i` at the moving-body origin. Moving `static_i` (model.body_pos
+and body_quat) moves the whole instance.
+
+Choices (documented because they differ from MuJoCo's defaults):
+- Mass properties are explicit (`inertiafromgeom=false`): every body gets mass/ipos/inertia from the SimModel;
+  geoms add nothing, so mesh volumes never matter.
+- Collisions: object geoms have contype 0 and conaffinity bit 1 (value 2). Two object geoms never collide
+  (neither has a contype bit the other accepts), within an instance or across instances. Bit 0 (MuJoCo's default
+  contype/conaffinity 1) stays free for a future robot; a robot geom collides with objects by setting contype
+  bit 1. With no robot nothing can touch, so contact detection is disabled in `opt.disableflags`; a robot scene
+  must clear mjDSBL_CONTACT.
+- Joint limits: MuJoCo limits are soft, acceleration-level spring-dampers (aref = -b v - k r, per unit of the
+  joint's effective inertia M). PhysicsSpec's force-level stiffness K and damping B map to solref
+  (timeconst, dampratio) = (2 M / B, B / (2 sqrt(K M))); MuJoCo clamps timeconst to >= 2 timesteps for
+  stability (refsafe), which is the stiffest stable limit. solimp (0.99, 0.99, ...) makes the impedance d
+  constant and close to 1, so the limit acts with nearly the full reference acceleration.
+- Integrator implicitfast: joint damping is integrated implicitly, stable for any damping / inertia ratio.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from flexbench.backends.base import BackendError, SimConfig
+from flexbench.objects.model import ArticulatedObject, SimModel
+
+OBJECT_CONAFFINITY = 2  # bit 1: "articulated object"; bit 0 is left free for a robot
+LIMIT_SOLIMP = (0.99, 0.99, 0.001, 0.5, 2.0)
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class SceneIndex:
+    """Per-instance indices into the compiled model, and the instances' SimModels (instance axis first)."""
+
+    static_body: np.ndarray  # (N,) body ids of the welded static bodies
+    moving_body: np.ndarray  # (N,) body ids of the moving (target link) bodies
+    qpos_adr: np.ndarray  # (N,) qpos address of each target joint
+    dof_adr: np.ndarray  # (N,) dof address of each target joint
+    sim_models: list[SimModel]
+
+
+def yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """Quaternions (w, x, y, z) of rotations by `yaw` about world z; shape (..., 4)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=-1)
+
+
+def effective_inertia(sm: SimModel) -> float:
+    """Inertia of the moving body along/about its joint axis (kg or kg m^2); the axis passes through the body
+    origin, inertia is diagonal about the COM in the body frame."""
+    mass, com, inertia = sm.moving_inertial.mass, sm.moving_inertial.com, sm.moving_inertial.inertia
+    if sm.joint_type == "prismatic":
+        return float(mass)
+    a = sm.axis
+    return float(a @ (inertia * a) + mass * np.sum(np.cross(com, a) ** 2))
+
+
+def limit_solref(sm: SimModel, timestep: float) -> tuple[float, float]:
+    """MuJoCo (timeconst, dampratio) of the joint limit from PhysicsSpec's limit stiffness and damping."""
+    m, k, b = effective_inertia(sm), sm.limit_stiffness, sm.limit_damping
+    if k <= 0 or b <= 0:
+        raise BackendError(f"limit_stiffness and limit_damping must be > 0, got {k} and {b}")
+    return max(2.0 * m / b, 2.0 * timestep), b / (2.0 * np.sqrt(k * m))
+
+
+def _mesh_name(spec: mujoco.MjSpec, key: str, vertices: np.ndarray) -> str:
+    """Add a convex mesh of `vertices` once (keyed) and return its name."""
+    if spec.mesh(key) is None:
+        spec.add_mesh(name=key, uservert=np.ascontiguousarray(vertices, dtype=np.float64).ravel().tolist())
+    return key
+
+
+def _add_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, meshes: list[str], friction: float) -> None:
+    for mesh in meshes:
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mesh,
+            contype=0,
+            conaffinity=OBJECT_CONAFFINITY,
+            friction=[friction, 0.005, 0.0001],
+        )
+
+
+def _box_inertia(mass: float, hulls: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """COM and diagonal inertia of a solid box of `mass` over the hulls' bounding box (for the static body)."""
+    if not hulls:
+        return np.zeros(3), np.full(3, mass * 1e-4)
+    v = np.concatenate(hulls)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    s = np.maximum(hi - lo, 1e-3)
+    return (lo + hi) / 2, mass / 12.0 * np.array([s[1] ** 2 + s[2] ** 2, s[0] ** 2 + s[2] ** 2, s[0] ** 2 + s[1] ** 2])
+
+
+def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: SimConfig) -> tuple[mujoco.MjModel, SceneIndex]:
+    """Compile the scene of `objects[i]` welded at `poses[i] = (x, y, z, yaw)`; meshes are shared per object."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "flexbench"
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.compiler.autolimits = False
+    spec.compiler.degree = False  # joint ranges are in rad
+    spec.option.timestep = config.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0.0, 0.0, -GRAVITY if config.gravity else 0.0]
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+    sim_models: dict[int, SimModel] = {}
+    per_instance: list[SimModel] = []
+    for i, (obj, pose) in enumerate(zip(objects, poses)):
+        key = id(obj)
+        if key not in sim_models:
+            try:
+                sim_models[key] = obj.sim_model()
+            except ValueError as exc:
+                raise BackendError(str(exc)) from exc
+        sm = sim_models[key]
+        per_instance.append(sm)
+        u = list(sim_models).index(key)
+
+        static = spec.worldbody.add_body(name=f"static_{i}", pos=pose[:3].tolist(), quat=yaw_quat(pose[3]).tolist())
+        com, inertia = _box_inertia(sm.static_mass, sm.static_hulls)
+        static.explicitinertial = True
+        static.mass, static.ipos, static.inertia = sm.static_mass, com.tolist(), inertia.tolist()
+        _add_geoms(spec, static, [_mesh_name(spec, f"o{u}_s{k}", h) for k, h in enumerate(sm.static_hulls)],
+                   sm.contact_friction)
+
+        frame = sm.joint_frame
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(frame[:3, :3]).ravel())
+        moving = static.add_body(name=f"moving_{i}", pos=frame[:3, 3].tolist(), quat=quat.tolist())
+        moving.explicitinertial = True
+        moving.mass = sm.moving_inertial.mass
+        moving.ipos = np.asarray(sm.moving_inertial.com, dtype=np.float64).tolist()
+        moving.inertia = np.asarray(sm.moving_inertial.inertia, dtype=np.float64).tolist()
+        moving.iquat = [1.0, 0.0, 0.0, 0.0]
+        moving.add_joint(
+            name=f"joint_{i}",
+            type=mujoco.mjtJoint.mjJNT_SLIDE if sm.joint_type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE,
+            axis=np.asarray(sm.axis, dtype=np.float64).tolist(),
+            pos=[0.0, 0.0, 0.0],
+            range=[sm.lower, sm.upper],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            damping=sm.damping,
+            frictionloss=sm.joint_friction,
+            armature=0.0,
+            solref_limit=list(limit_solref(sm, config.timestep)),
+            solimp_limit=list(LIMIT_SOLIMP),
+        )
+        _add_geoms(spec, moving, [_mesh_name(spec, f"o{u}_m{k}", h) for k, h in enumerate(sm.moving_hulls)],
+                   sm.contact_friction)
+
+    try:
+        model = spec.compile()
+    except ValueError as exc:
+        raise BackendError(f"MuJoCo could not compile the scene: {exc}") from exc
+    n = len(objects)
+    body = lambda prefix: np.array([model.body(f"{prefix}_{i}").id for i in range(n)], dtype=np.int64)  # noqa: E731
+    joints = [model.joint(f"joint_{i}") for i in range(n)]
+    index = SceneIndex(
+        static_body=body("static"),
+        moving_body=body("moving"),
+        qpos_adr=np.array([int(j.qposadr[0]) for j in joints], dtype=np.int64),
+        dof_adr=np.array([int(j.dofadr[0]) for j in joints], dtype=np.int64),
+        sim_models=per_instance,
+    )
+    return model, index
