@@ -1,0 +1,257 @@
+"""A strict URDF reader for PartNet-Mobility objects: defused XML, line numbers in every error, a checked tree.
+
+Geometry stays as file references here (the loader reads meshes); numbers are unscaled URDF values.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from defusedxml import DefusedXmlException
+from defusedxml.ElementTree import DefusedXMLParser
+
+from flexbench.objects.mesh import TEXT_FILE_CAP, ObjectError, parse_number, read_capped
+
+JOINT_TYPES = ("fixed", "prismatic", "revolute", "continuous")
+
+
+@dataclass(frozen=True)
+class GeometryRef:
+    """A `<visual>` or `<collision>` mesh reference; `origin` is the 4x4 link -> mesh transform (unscaled)."""
+
+    kind: str
+    name: str
+    filename: str
+    mesh_scale: np.ndarray
+    origin: np.ndarray
+    line: int
+
+
+@dataclass
+class UrdfLink:
+    name: str
+    line: int
+    visuals: list[GeometryRef]
+    collisions: list[GeometryRef]
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    """A joint as written; `limited` is False for a continuous joint without usable limits."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+    limited: bool
+    line: int
+
+
+@dataclass
+class UrdfRobot:
+    name: str
+    links: dict[str, UrdfLink]
+    joints: list[UrdfJoint]
+    root: str
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+class _Reader:
+    """Parses one URDF file; every error names the file, the line and the attribute."""
+
+    def __init__(self, path: Path, shown: Path):
+        self.shown = shown
+        self.lines: dict[int, int] = {}
+        data = read_capped(path, TEXT_FILE_CAP, shown)
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ObjectError(shown, f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
+        self.root = self._parse(text)
+
+    def _parse(self, text: str) -> ET.Element:
+        lines = self.lines
+
+        class Builder(ET.TreeBuilder):
+            def start(self, tag, attrs):
+                element = super().start(tag, attrs)
+                lines[id(element)] = parser.parser.CurrentLineNumber
+                return element
+
+        parser = DefusedXMLParser(target=Builder(), forbid_dtd=True, forbid_entities=True, forbid_external=True)
+        try:
+            parser.feed(text)
+            return parser.close()
+        except DefusedXmlException:
+            raise ObjectError(self.shown, "DTD, entity or external-reference declarations are not allowed", parser.parser.CurrentLineNumber) from None
+        except ET.ParseError as e:
+            raise ObjectError(self.shown, f"malformed XML ({e})", e.position[0]) from None
+
+    def line(self, element: ET.Element) -> int:
+        return self.lines.get(id(element), 0)
+
+    def fail(self, element: ET.Element, problem: str) -> ObjectError:
+        return ObjectError(self.shown, problem, self.line(element))
+
+    def required(self, element: ET.Element, attribute: str) -> str:
+        value = element.get(attribute)
+        if value is None or not value.strip():
+            raise self.fail(element, f"<{element.tag}> is missing attribute '{attribute}'")
+        return value.strip()
+
+    def number(self, element: ET.Element, attribute: str) -> float:
+        text = self.required(element, attribute)
+        try:
+            return parse_number(text)
+        except ValueError:
+            raise self.fail(element, f"<{element.tag} {attribute}={text!r}>: expected a finite number") from None
+
+    def vector(self, element: ET.Element | None, attribute: str, default: tuple[float, float, float]) -> np.ndarray:
+        if element is None or element.get(attribute) is None:
+            return np.array(default, dtype=np.float64)
+        text = element.get(attribute, "")
+        try:
+            values = [parse_number(t) for t in text.split()]
+        except ValueError:
+            values = []
+        if len(values) != 3:
+            raise self.fail(element, f"<{element.tag} {attribute}={text!r}>: expected 3 finite numbers")
+        return np.array(values, dtype=np.float64)
+
+    def origin(self, parent: ET.Element) -> np.ndarray:
+        element = parent.find("origin")
+        T = np.eye(4)
+        T[:3, :3] = rpy_matrix(*self.vector(element, "rpy", (0.0, 0.0, 0.0)))
+        T[:3, 3] = self.vector(element, "xyz", (0.0, 0.0, 0.0))
+        return T
+
+    def geometry(self, link_name: str, element: ET.Element) -> GeometryRef | None:
+        mesh = element.find("geometry/mesh")
+        if mesh is None:
+            return None
+        return GeometryRef(
+            kind=element.tag,
+            name=element.get("name", "") or link_name,
+            filename=self.required(mesh, "filename"),
+            mesh_scale=self.vector(mesh, "scale", (1.0, 1.0, 1.0)),
+            origin=self.origin(element),
+            line=self.line(mesh),
+        )
+
+    def link(self, element: ET.Element) -> tuple[UrdfLink, list[str]]:
+        name = self.required(element, "name")
+        refs, skipped = {"visual": [], "collision": []}, []
+        for kind in refs:
+            for part in element.findall(kind):
+                ref = self.geometry(name, part)
+                if ref is None:
+                    skipped.append(f"{self.shown}:{self.line(part)}: <{kind}> of link '{name}' has no <mesh> geometry; skipped")
+                else:
+                    refs[kind].append(ref)
+        return UrdfLink(name, self.line(element), refs["visual"], refs["collision"]), skipped
+
+    def joint(self, element: ET.Element) -> UrdfJoint:
+        name = self.required(element, "name")
+        kind = self.required(element, "type")
+        if kind not in JOINT_TYPES:
+            raise self.fail(element, f"joint '{name}' has type {kind!r}; expected one of {', '.join(JOINT_TYPES)}")
+        parent, child = element.find("parent"), element.find("child")
+        if parent is None or child is None:
+            raise self.fail(element, f"joint '{name}' needs both <parent link=...> and <child link=...>")
+        axis_element = element.find("axis")
+        axis = self.vector(axis_element, "xyz", (1.0, 0.0, 0.0))
+        norm = float(np.linalg.norm(axis))
+        if kind != "fixed" and norm < 1e-9:
+            raise self.fail(axis_element, f"joint '{name}' has a zero axis")
+        axis = axis / norm if norm >= 1e-9 else np.array([1.0, 0.0, 0.0])
+        limit = element.find("limit")
+        lower = upper = 0.0
+        limited = kind != "continuous"
+        if kind in ("prismatic", "revolute"):
+            if limit is None:
+                raise self.fail(element, f"{kind} joint '{name}' has no <limit>")
+            lower, upper = self.number(limit, "lower"), self.number(limit, "upper")
+        elif kind == "continuous" and limit is not None and limit.get("lower") and limit.get("upper"):
+            lower, upper = self.number(limit, "lower"), self.number(limit, "upper")
+            limited = upper > lower
+            lower, upper = (lower, upper) if limited else (0.0, 0.0)
+        if lower > upper:
+            raise self.fail(limit, f"joint '{name}' has lower {lower} > upper {upper}")
+        return UrdfJoint(
+            name=name,
+            type=kind,
+            parent=self.required(parent, "link"),
+            child=self.required(child, "link"),
+            origin=self.origin(element),
+            axis=axis,
+            lower=lower,
+            upper=upper,
+            limited=limited,
+            line=self.line(element),
+        )
+
+
+def parse_urdf(path: Path, shown: Path) -> tuple[UrdfRobot, list[str]]:
+    """Parse and check a URDF: unique names, every joint's links exist, one parent per link, one root, no cycle.
+
+    Returns the robot and warnings (skipped non-mesh geometry)."""
+    reader = _Reader(path, shown)
+    root = reader.root
+    if root.tag != "robot":
+        raise reader.fail(root, f"root element is <{root.tag}>; expected <robot>")
+    links: dict[str, UrdfLink] = {}
+    warnings: list[str] = []
+    for element in root.findall("link"):
+        link, skipped = reader.link(element)
+        if link.name in links:
+            raise reader.fail(element, f"duplicate link name '{link.name}'")
+        links[link.name] = link
+        warnings.extend(skipped)
+    if not links:
+        raise ObjectError(shown, "URDF has no <link>")
+    joints: list[UrdfJoint] = []
+    parent_of: dict[str, UrdfJoint] = {}
+    for element in root.findall("joint"):
+        joint = reader.joint(element)
+        if any(j.name == joint.name for j in joints):
+            raise reader.fail(element, f"duplicate joint name '{joint.name}'")
+        for role, link in (("parent", joint.parent), ("child", joint.child)):
+            if link not in links:
+                raise reader.fail(element, f"joint '{joint.name}' names {role} link '{link}', which is not defined")
+        if joint.child in parent_of:
+            raise reader.fail(element, f"link '{joint.child}' has two parents (joints '{parent_of[joint.child].name}' and '{joint.name}')")
+        if joint.parent == joint.child:
+            raise reader.fail(element, f"joint '{joint.name}' connects link '{joint.child}' to itself")
+        parent_of[joint.child] = joint
+        joints.append(joint)
+    roots = [name for name in links if name not in parent_of]
+    if len(roots) != 1:
+        problem = "no root link (the joints form a cycle)" if not roots else f"several root links ({', '.join(roots)}); expected one tree"
+        raise ObjectError(shown, problem)
+    children: dict[str, list[str]] = {}
+    for j in joints:
+        children.setdefault(j.parent, []).append(j.child)
+    reached, stack = set(), [roots[0]]
+    while stack:
+        name = stack.pop()
+        reached.add(name)
+        stack.extend(children.get(name, []))
+    if len(reached) != len(links):
+        cut = sorted(set(links) - reached)
+        raise ObjectError(shown, f"links {', '.join(cut)} form a cycle unreachable from root '{roots[0]}'")
+    return UrdfRobot(root.get("name", ""), links, joints, roots[0]), warnings
