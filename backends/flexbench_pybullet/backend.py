@@ -1,0 +1,147 @@
+"""The PyBullet 3 backend: N instances as N multibodies in one DIRECT-mode client (PyBullet's fastest batched path).
+
+Forces: `applyExternalForce(..., WORLD_FRAME)` is cleared by every `stepSimulation`, so the held world force is
+re-applied at the held world point before every substep. Reads come from `getJointState` / `getLinkState`
+(link frame, forward kinematics recomputed) into preallocated arrays after every step and state write;
+PyBullet's (x, y, z, w) quaternions are stored as (w, x, y, z). PyBullet's C-level output (its build banner and
+mesh warnings) is sent to /dev/null while it is imported, connects and builds.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import weakref
+from importlib.metadata import version
+from pathlib import Path
+from time import perf_counter
+from typing import Sequence
+
+import numpy as np
+
+from flexbench.backends.base import Backend, BackendError, SimConfig
+from flexbench.geometry import transform_points
+from flexbench.objects.model import ArticulatedObject
+from flexbench_pybullet.quiet import pybullet, quiet_c_output
+from flexbench_pybullet.scene import TARGET_LINK, ShapeCache, create_instance, yaw_quat_xyzw
+
+GRAVITY = 9.81
+
+
+class PybulletBackend(Backend):
+    """Batched articulated-object scenes in PyBullet; see flexbench.backends.base for the contract."""
+
+    name = "pybullet"
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        super().__init__(config)
+        with quiet_c_output():
+            self._client = pybullet.connect(pybullet.DIRECT)
+        if self._client < 0:
+            raise BackendError("PyBullet could not start a DIRECT-mode physics client")
+        self._disconnect = weakref.finalize(self, pybullet.disconnect, physicsClientId=self._client)
+        self._bodies: list[int] = []
+        self._allocate(0)
+
+    @staticmethod
+    def simulator_version() -> str:
+        return f"pybullet {version('pybullet')}"
+
+    def _configure(self) -> None:
+        pybullet.setPhysicsEngineParameter(
+            fixedTimeStep=self.config.timestep, numSubSteps=0, deterministicOverlappingPairs=1,
+            physicsClientId=self._client,
+        )
+        pybullet.setGravity(0.0, 0.0, -GRAVITY if self.config.gravity else 0.0, physicsClientId=self._client)
+
+    def _allocate(self, n: int) -> None:
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._pose = np.zeros((n, 7))
+        self._force = np.zeros((n, 3))
+        self._point = np.zeros((n, 3))
+
+    def _build(self, objects: list[ArticulatedObject], poses: np.ndarray) -> None:
+        models = []
+        for obj in objects:
+            try:
+                models.append(obj.sim_model())
+            except ValueError as exc:
+                raise BackendError(str(exc)) from None
+        pybullet.resetSimulation(physicsClientId=self._client)
+        self._configure()
+        with quiet_c_output(), tempfile.TemporaryDirectory(prefix="flexbench_pybullet_") as scratch:
+            shapes = ShapeCache(self._client, Path(scratch))
+            self._bodies = [create_instance(self._client, shapes, m, pose) for m, pose in zip(models, poses)]
+        self._allocate(len(objects))
+        self._refresh(range(len(self._bodies)))
+
+    def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
+        for i, pose in zip(ids.tolist(), poses):
+            pybullet.resetBasePositionAndOrientation(
+                self._bodies[i], pose[:3].tolist(), yaw_quat_xyzw(pose[3]), physicsClientId=self._client
+            )
+        self._refresh(ids.tolist())
+
+    def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        for i, qi, qdi in zip(ids.tolist(), q.tolist(), qd.tolist()):
+            pybullet.resetJointState(self._bodies[i], TARGET_LINK, qi, qdi, physicsClientId=self._client)
+        self._refresh(ids.tolist())
+
+    def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
+        self._force[:] = forces
+        self._point[:] = points
+
+    def step(self) -> None:
+        """Advance one control step: the held forces are re-applied before each of the `substeps` substeps."""
+        active = np.flatnonzero(self._force.any(axis=1)).tolist()
+        held = [(self._bodies[i], self._force[i].tolist(), self._point[i].tolist()) for i in active]
+        apply, world, client = pybullet.applyExternalForce, pybullet.WORLD_FRAME, self._client
+        for _ in range(self.config.substeps):
+            for body, force, point in held:
+                apply(body, TARGET_LINK, force, point, world, physicsClientId=client)
+            pybullet.stepSimulation(physicsClientId=client)
+        self._force[:] = 0.0
+        self._refresh(range(len(self._bodies)))
+
+    def _refresh(self, ids: Sequence[int]) -> None:
+        """Read joint state and target-link frame pose of instances `ids` into the preallocated buffers."""
+        client = self._client
+        for i in ids:
+            body = self._bodies[i]
+            self._q[i], self._qd[i] = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
+            link = pybullet.getLinkState(body, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client)
+            (x, y, z), (qx, qy, qz, qw) = link[4], link[5]
+            self._pose[i] = (x, y, z, qw, qx, qy, qz)
+
+    def joint_positions(self) -> np.ndarray:
+        return self._q
+
+    def joint_velocities(self) -> np.ndarray:
+        return self._qd
+
+    def link_poses(self) -> np.ndarray:
+        return self._pose
+
+    def close(self) -> None:
+        self._disconnect()
+
+
+def bare_step_rate(objects: Sequence[ArticulatedObject], poses: np.ndarray, n_steps: int, force: np.ndarray) -> float:
+    """Control steps/s of the bare PyBullet loop (force re-applied each substep at each instance's first handle
+    point, stepSimulation, joint-state read) on a backend's own client: the floor under `PybulletBackend.step`."""
+    with PybulletBackend() as backend:
+        backend.build(objects, poses)
+        handles = np.array([obj.handle_points[0] for obj in objects])
+        points = transform_points(backend.link_poses(), handles).tolist()
+        forces = np.broadcast_to(np.asarray(force, dtype=np.float64), (len(objects), 3)).tolist()
+        held = list(zip(backend._bodies, forces, points))
+        client, substeps = backend._client, backend.config.substeps
+        start = perf_counter()
+        for _ in range(n_steps):
+            for _ in range(substeps):
+                for body, f, p in held:
+                    pybullet.applyExternalForce(body, TARGET_LINK, f, p, pybullet.WORLD_FRAME, physicsClientId=client)
+                pybullet.stepSimulation(physicsClientId=client)
+            for body in backend._bodies:
+                pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)
+        return n_steps / (perf_counter() - start)
