@@ -1,16 +1,61 @@
-"""CLI: objects (placeholder until its issue lands; replaced by the real command)."""
+"""`flexbench objects validate` and `flexbench objects list`: check object folders, list a dataset split."""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 
-def validate() -> None:
-    """Not implemented yet."""
-    typer.echo("not implemented yet", err=True)
+
+class JointTypeChoice(str, Enum):
+    prismatic = "prismatic"
+    revolute = "revolute"
+
+
+def validate(
+    paths: Annotated[list[Path], typer.Argument(help="Object folders (PartNet-Mobility format).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document instead of the report.")] = False,
+    link: Annotated[Optional[str], typer.Option("--link", help="Target link to open (default: chosen automatically).")] = None,
+    joint_type: Annotated[Optional[JointTypeChoice], typer.Option("--joint-type", help="Only consider targets of this joint type.")] = None,
+) -> None:
+    """Load and check each folder: joints in the base frame, the target, its handle region, mesh warnings.
+
+    Exit code 0 when every folder loads, 1 when one fails."""
+    from rich.console import Console
+    from rich.progress import track
+
+    from flexbench.objects.loader import load_object
+    from flexbench.objects.mesh import ObjectError
+    from flexbench.objects.report import error_report, object_report, print_report
+
+    kind = joint_type.value if joint_type is not None else None
+    reports = []
+    progress = track(paths, description="validating", console=Console(stderr=True), transient=True, disable=len(paths) < 4)
+    for folder in progress:
+        try:
+            reports.append(object_report(load_object(folder, target_link=link, joint_type=kind)))
+        except ObjectError as e:
+            reports.append(error_report(folder, e))
+    failed = sum(not r["ok"] for r in reports)
+    if as_json:
+        typer.echo(json.dumps({"ok": failed == 0, "objects": reports}, indent=2))
+    else:
+        console = Console()
+        for report in reports:
+            print_report(console, report)
+        console.print(f"{len(reports) - failed}/{len(reports)} folders valid")
+    if failed:
+        raise typer.Exit(1)
+
+
+def list_objects(
+    split: Annotated[str, typer.Option("--split", help="Split name in the manifest (train, val, test, ...).")] = "test",
+    manifest: Annotated[Optional[Path], typer.Option("--manifest", help="Split manifest YAML (default: the bundled one).")] = None,
+    partnet_root: Annotated[Optional[Path], typer.Option("--partnet-root", help="Folder holding real PartNet-Mobility objects by id.")] = None,
+) -> None:
+    """List the objects of a dataset split: path, category, joint type and scale."""
+    typer.echo("not implemented yet: waits for flexbench.objects.splits", err=True)
     raise typer.Exit(2)
-
-
-def list_objects() -> None:
-    """Not implemented yet."""
-    typer.echo("not implemented yet", err=True)
-    raise typer.Exit(2)
-
-

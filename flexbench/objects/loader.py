@@ -264,7 +264,11 @@ def _choose_target(
         raise ObjectError(shown, "no movable joint (every joint is fixed): nothing for a FLEX task to open")
 
     def describe(joints: list[UrdfJoint]) -> str:
-        return ", ".join(f"{j.child} ({labels.get(j.child, 'unlabelled')}, {_flex(j)})" for j in joints) or "none"
+        groups: dict[str, list[str]] = {}
+        for j in joints:
+            groups.setdefault(f"{labels.get(j.child, 'unlabelled')} {_flex(j)}", []).append(j.child)
+        shown_names = lambda names: ", ".join(names[:6]) + (f", ... ({len(names)} in all)" if len(names) > 6 else "")
+        return "; ".join(f"{kind}: {shown_names(names)}" for kind, names in groups.items()) or "none"
 
     def usable(j: UrdfJoint) -> str | None:
         if not j.limited:

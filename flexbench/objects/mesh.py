@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 MESH_FILE_CAP = 32 * 2**20  # bytes per mesh file
 OBJECT_MESH_CAP = 256 * 2**20  # bytes of all distinct mesh files of one object
@@ -166,6 +165,8 @@ def hull_vertices(vertices: np.ndarray) -> tuple[np.ndarray, bool]:
 
     Flat means thinner than FLAT_EXTENT along some principal direction (coplanar, colinear or a point), or
     rejected by Qhull: every backend can then still build a convex collider from the slab."""
+    from scipy.spatial import ConvexHull, QhullError  # imported here: scipy.spatial costs 0.2 s at import
+
     centred = vertices - vertices.mean(axis=0)
     _, sing, basis = np.linalg.svd(centred, full_matrices=True)
     extent = np.ptp(centred @ basis.T, axis=0)
