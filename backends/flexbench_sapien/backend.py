@@ -1,0 +1,164 @@
+"""The SAPIEN 3.0.3 backend: N fixed-root object articulations in one CPU PhysX scene, driven by point forces.
+
+A world force F held at a world point p on a welded-base, one-joint body is the constant generalized force
+tau = F . J(p) on the joint (prismatic: J = a; revolute: J = a x (p - o), axis a through o). The backend
+writes tau as the articulation's joint force (`set_qf`, which PhysX keeps until overwritten), once per
+control step, which is exact and equals re-applying `add_force_at_point` every substep (tested); after the
+step it is set back to zero.
+
+Coulomb joint friction (PhysX has only a coefficient on the transmitted joint force, see scene.py) is applied
+by the backend every substep as a velocity-level projection, the way constraint solvers treat friction: the
+friction torque is the one that would stop the joint within the substep, clipped to +-friction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexbench.backends.base import Backend, BackendError
+from flexbench.geometry import yaw_matrix
+from flexbench.objects.model import ArticulatedObject, SimModel
+
+from flexbench_sapien.scene import Instance, base_pose, build_instance, effective_inertia, make_scene, sapien
+
+
+class SapienBackend(Backend):
+    """Object instances as fixed-root two-link PhysX articulations in one scene (CPU, no render device)."""
+
+    name = "sapien"
+
+    @staticmethod
+    def simulator_version() -> str:
+        return f"sapien {sapien.__version__}"
+
+    # ---- construction -------------------------------------------------------------------------------------
+    def _build(self, objects: list[ArticulatedObject], poses: np.ndarray) -> None:
+        self.close()
+        n = len(objects)
+        models: dict[int, SimModel] = {}  # one reduction per distinct object, shared by its copies
+        for obj in objects:
+            if id(obj) not in models:
+                try:
+                    models[id(obj)] = obj.sim_model()
+                except (ValueError, KeyError) as exc:
+                    raise BackendError(str(exc)) from exc
+        self.scene = make_scene(self.config)
+        self.instances: list[Instance] = [
+            build_instance(self.scene, models[id(obj)], pose, f"{i}:{obj.name}") for i, (obj, pose) in enumerate(zip(objects, poses))
+        ]
+        self._articulations = [inst.articulation for inst in self.instances]
+        self._links = [inst.link for inst in self.instances]
+        per_instance = [models[id(obj)] for obj in objects]
+
+        # Joint geometry in each base frame, for the generalized force of a world force at a world point.
+        self._revolute = np.array([m.joint_type == "revolute" for m in per_instance])
+        self._axis_base = np.array([m.joint_frame[:3, :3] @ m.axis / np.linalg.norm(m.axis) for m in per_instance])
+        self._origin_base = np.array([m.joint_frame[:3, 3] for m in per_instance])
+        self._jac0 = np.zeros((n, 3))  # J(p) = jac0 + jac_p @ p, in the world frame
+        self._jac_p = np.zeros((n, 3, 3))
+        self._jac = np.zeros((n, 3))
+        self._update_jacobians(np.arange(n), poses)
+
+        # Step-path buffers: generalized forces (float64 and the float32 rows PhysX reads) and the reads.
+        self._tau = np.zeros(n)
+        self._qf = np.zeros(n, dtype=np.float32)
+        self._qf_rows = [self._qf[i : i + 1] for i in range(n)]
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._pose = np.zeros((n, 7))
+
+        friction = np.array([m.joint_friction for m in per_instance])
+        self._friction_ids = np.flatnonzero(friction > 0.0)
+        self._friction = friction[self._friction_ids]
+        self._friction_inertia = np.array([effective_inertia(per_instance[i]) for i in self._friction_ids])
+        self._friction_tau = np.zeros(len(self._friction_ids))
+        self._friction_qd = np.zeros(len(self._friction_ids))
+        self._friction_gravity = np.zeros(len(self._friction_ids))
+
+        q0 = np.array([m.lower if np.isfinite(m.lower) else 0.0 for m in per_instance])
+        self._set_joint_state(np.arange(n), q0, np.zeros(n))
+
+    def _update_jacobians(self, ids: np.ndarray, poses: np.ndarray) -> None:
+        for i, pose in zip(ids, poses):
+            R = yaw_matrix(pose[3])
+            a = R @ self._axis_base[i]
+            if self._revolute[i]:
+                o = pose[:3] + R @ self._origin_base[i]
+                skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+                self._jac_p[i] = skew  # a x p
+                self._jac0[i] = -skew @ o  # - a x o
+            else:
+                self._jac0[i] = a
+
+    # ---- state writes ---------------------------------------------------------------------------------------
+    def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
+        for i, pose in zip(ids, poses):
+            self._articulations[i].set_root_pose(base_pose(pose))
+        self._update_jacobians(ids, poses)
+        self._read(ids)
+
+    def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        for i, qi, qdi in zip(ids, q, qd):
+            art = self._articulations[i]
+            art.set_qpos(np.array([qi], dtype=np.float32))
+            art.set_qvel(np.array([qdi], dtype=np.float32))
+        self._read(ids)
+
+    # ---- the step path --------------------------------------------------------------------------------------
+    def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
+        np.matmul(self._jac_p, points[:, :, None], out=self._jac[:, :, None])
+        self._jac += self._jac0
+        np.einsum("ij,ij->i", forces, self._jac, out=self._tau)
+
+    def step(self) -> None:
+        self._qf[:] = self._tau
+        for art, row in zip(self._articulations, self._qf_rows):
+            art.set_qf(row)
+        dt = self.config.timestep
+        for _ in range(self.config.substeps):
+            if self._friction_ids.size:
+                self._apply_joint_friction(dt)
+            self.scene.step()
+        self._tau[:] = 0.0
+        self._read(range(self.num_instances))
+
+    def _apply_joint_friction(self, dt: float) -> None:
+        """Set qf = tau + the Coulomb friction torque, clipped to +-friction, that would stop the joint in `dt`.
+
+        The drive's damping vanishes at zero velocity, so only inertia, the applied force and gravity enter."""
+        ids = self._friction_ids
+        for k, i in enumerate(ids):
+            art = self._articulations[i]
+            self._friction_qd[k] = art.get_qvel()[0]
+            if self.config.gravity:  # the passive force is the force that compensates gravity: its negative
+                self._friction_gravity[k] = -art.compute_passive_force(True, False)[0]
+        np.take(self._tau, ids, out=self._friction_tau)
+        hold = -(self._friction_inertia * self._friction_qd / dt + self._friction_tau + self._friction_gravity)
+        self._qf[ids] = self._friction_tau + np.clip(hold, -self._friction, self._friction)
+        for i in ids:
+            self._articulations[i].set_qf(self._qf_rows[i])
+
+    # ---- reads ----------------------------------------------------------------------------------------------
+    def _read(self, ids) -> None:
+        for i in ids:
+            art, link = self._articulations[i], self._links[i]
+            self._q[i] = art.get_qpos()[0]
+            self._qd[i] = art.get_qvel()[0]
+            pose = link.entity_pose
+            self._pose[i, :3] = pose.p
+            self._pose[i, 3:] = pose.q  # SAPIEN quaternions are (w, x, y, z), the flexbench order
+
+    def joint_positions(self) -> np.ndarray:
+        return self._q
+
+    def joint_velocities(self) -> np.ndarray:
+        return self._qd
+
+    def link_poses(self) -> np.ndarray:
+        return self._pose
+
+    def close(self) -> None:
+        self.instances = []
+        self._articulations = []
+        self._links = []
+        self.scene = None

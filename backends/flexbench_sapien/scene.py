@@ -1,0 +1,169 @@
+"""Build SAPIEN 3 (CPU PhysX) scenes and fixed-root two-link articulations from `SimModel` records.
+
+Every physical number comes from the SimModel; each PhysX default that would add physics of its own is
+overridden here: link damping 0.05 -> 0, joint friction coefficient 0.05 -> 0, link velocity caps of 10 m/s
+and 50 rad/s and the joint velocity cap of 100 -> VELOCITY_CAP, sleeping -> off.
+
+What PhysX cannot express the way the SimModel states it:
+- Joint friction: a PhysX articulation joint's friction is a coefficient on the force transmitted through
+  the joint, not a Coulomb force. The backend applies the SimModel's Coulomb force itself (see backend.py)
+  and the PhysX coefficient stays 0.
+- Joint limits: reduced-coordinate articulation limits are hard constraints with no stiffness or damping, so
+  `limit_stiffness` / `limit_damping` cannot be set; a hard limit is the ideal they approximate.
+- Viscous joint damping is a PhysX joint-drive property: a drive of stiffness 0, damping c, no targets,
+  'force' mode gives the generalized force -c * qd (N s/m or N m s/rad), integrated implicitly.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexbench.backends.base import BackendError, SimConfig
+from flexbench.objects.model import SimModel, axis_angle_matrix
+
+with warnings.catch_warnings():  # SAPIEN warns at import that no system Vulkan exists; CPU PhysX needs none
+    warnings.simplefilter("ignore")
+    import sapien
+
+physx = sapien.physx
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+# Collision groups (SAPIEN's [word0, word1, word2, word3]): a pair collides when word0 of one shares a bit with
+# word1 of the other. Object shapes are OBJECT_BIT and accept only ROBOT_BIT, so no object shape touches another
+# (within an instance or across instances) while a future robot (word0 = ROBOT_BIT) still collides with them.
+ROBOT_BIT = 1 << 0
+OBJECT_BIT = 1 << 1
+OBJECT_COLLISION_GROUPS = [OBJECT_BIT, ROBOT_BIT, 0, 0]
+VELOCITY_CAP = 1.0e4  # m/s and rad/s: far above any FLEX motion, so PhysX never clamps a velocity
+SOLVER_POSITION_ITERATIONS = 16
+SOLVER_VELOCITY_ITERATIONS = 4
+
+
+@dataclass
+class Instance:
+    """One object instance in a scene: its articulation, moving link and target joint."""
+
+    articulation: physx.PhysxArticulation
+    link: physx.PhysxArticulationLinkComponent
+    joint: physx.PhysxArticulationJoint
+
+
+def make_scene(config: SimConfig) -> sapien.Scene:
+    """A render-free CPU PhysX scene with the config's gravity and substep timestep."""
+    previous = physx.get_scene_config()
+    physx.set_scene_config(gravity=GRAVITY if config.gravity else np.zeros(3))  # read when the system is made
+    try:
+        system = physx.PhysxCpuSystem()
+    finally:
+        physx.set_scene_config(previous)
+    scene = sapien.Scene([system])
+    scene.timestep = config.timestep
+    return scene
+
+
+def base_pose(pose: np.ndarray) -> sapien.Pose:
+    """The SAPIEN pose of a base pose (x, y, z, yaw): SAPIEN quaternions are (w, x, y, z)."""
+    x, y, z, yaw = (float(v) for v in pose)
+    return sapien.Pose([x, y, z], [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)])
+
+
+def x_to_axis(axis: np.ndarray) -> np.ndarray:
+    """A 4x4 rotation taking +x to the unit `axis`: PhysX joints move along / about their frame's x axis."""
+    a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    normal = np.array([0.0, -a[2], a[1]])  # e_x cross a
+    s = np.linalg.norm(normal)
+    T = np.eye(4)
+    if s > 1e-9:
+        T[:3, :3] = axis_angle_matrix(normal / s, np.arctan2(s, a[0]))
+    elif a[0] < 0.0:
+        T[:3, :3] = np.diag([-1.0, -1.0, 1.0])
+    return T
+
+
+def effective_inertia(model: SimModel) -> float:
+    """Inertia of the moving body along its joint: the mass (prismatic) or the inertia about the joint axis
+    (revolute: the COM inertia about the parallel axis plus m d^2). The axis passes through the link origin."""
+    inertial = model.moving_inertial
+    if model.joint_type == "prismatic":
+        return float(inertial.mass)
+    a = model.axis / np.linalg.norm(model.axis)
+    d2 = float(inertial.com @ inertial.com - (inertial.com @ a) ** 2)
+    return float(a @ (inertial.inertia * a) + inertial.mass * d2)
+
+
+def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name: str) -> Instance:
+    """Add one fixed-root articulation (static base link + moving link on one joint) at base pose (x, y, z, yaw)."""
+    material = physx.PhysxMaterial(model.contact_friction, model.contact_friction, 0.0)
+
+    base = physx.PhysxArticulationLinkComponent(None)
+    _attach_hulls(base, model.static_hulls, material, name, "static")
+    lo, hi = _bounds(model.static_hulls)
+    base.mass = model.static_mass
+    base.cmass_local_pose = sapien.Pose((lo + hi) / 2.0)
+    base.inertia = _box_inertia(model.static_mass, hi - lo)
+    base.joint.type = "fixed"  # a fixed root welds the base to the world
+
+    link = physx.PhysxArticulationLinkComponent(base)
+    _attach_hulls(link, model.moving_hulls, material, name, "moving")
+    link.mass = model.moving_inertial.mass
+    link.cmass_local_pose = sapien.Pose(model.moving_inertial.com)
+    link.inertia = model.moving_inertial.inertia
+    rotate = x_to_axis(model.axis)  # joint frame with x along the axis; the link frame is the joint frame at q=0
+    joint = link.joint
+    joint.type = model.joint_type
+    joint.pose_in_parent = sapien.Pose((model.joint_frame @ rotate).astype(np.float32))
+    joint.pose_in_child = sapien.Pose(rotate.astype(np.float32))
+    joint.limit = np.array([[model.lower, model.upper]])
+    joint.set_drive_properties(0.0, model.damping)
+    joint.friction = 0.0
+    joint.max_velocity = VELOCITY_CAP
+
+    for body in (base, link):
+        body.linear_damping = 0.0
+        body.angular_damping = 0.0
+        body.max_linear_velocity = VELOCITY_CAP
+        body.max_angular_velocity = VELOCITY_CAP
+        body.name = f"{name}/{'base' if body is base else 'moving'}"
+        entity = sapien.Entity()
+        entity.name = body.name
+        entity.add_component(body)
+        if body is base:
+            entity.pose = base_pose(pose)
+        scene.add_entity(entity)
+
+    articulation = base.articulation
+    articulation.name = name
+    articulation.sleep_threshold = 0.0  # a sleeping articulation would ignore state writes until woken
+    articulation.solver_position_iterations = SOLVER_POSITION_ITERATIONS
+    articulation.solver_velocity_iterations = SOLVER_VELOCITY_ITERATIONS
+    return Instance(articulation=articulation, link=link, joint=joint)
+
+
+def _attach_hulls(
+    body: physx.PhysxArticulationLinkComponent, hulls: list[np.ndarray], material: physx.PhysxMaterial, name: str, which: str
+) -> None:
+    for k, vertices in enumerate(hulls):
+        try:
+            shape = physx.PhysxCollisionShapeConvexMesh(
+                vertices=np.ascontiguousarray(vertices, dtype=np.float32), scale=[1.0, 1.0, 1.0], material=material
+            )
+        except RuntimeError as exc:
+            raise BackendError(f"{name}: {which} hull {k} ({len(vertices)} vertices) cannot be cooked: {exc}") from exc
+        shape.set_collision_groups(OBJECT_COLLISION_GROUPS)
+        body.attach(shape)
+
+
+def _bounds(hulls: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    if not hulls:
+        return np.zeros(3), np.zeros(3)
+    v = np.concatenate(hulls)
+    return v.min(axis=0), v.max(axis=0)
+
+
+def _box_inertia(mass: float, size: np.ndarray) -> np.ndarray:
+    """Diagonal inertia (kg m^2) of a solid box of `size` (sides clamped to 1 mm, as in SimModel)."""
+    sx, sy, sz = np.maximum(size, 1e-3)
+    return mass / 12.0 * np.array([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2])

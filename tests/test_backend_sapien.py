@@ -1,0 +1,264 @@
+"""SAPIEN backend: analytic 1-DoF motion, force equivalence, frames, reads, collisions, friction, gravity, limits."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexbench.backends import BackendError, SimConfig, make_backend
+from flexbench.geometry import quat_to_matrix, transform_points, yaw_matrix
+from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec, axis_angle_matrix
+
+from flexbench_sapien import SapienBackend, bare_step_rate
+from flexbench_sapien.scene import effective_inertia
+
+
+def box_part(lo, hi, name: str) -> MeshPart:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return MeshPart(path=Path(f"/nonexistent/{name}.obj"), name=name, vertices=corners, faces=faces,
+                    hull_vertices=corners, coplanar=False)
+
+
+def make_object(joint_type: str, physics: PhysicsSpec = PhysicsSpec(), tilt: float = 0.0) -> ArticulatedObject:
+    """A 0.4 m cabinet with a drawer (prismatic along the joint x) or a door (revolute about the joint z).
+
+    The moving part overlaps the cabinet body, so any collision between the two would show in the motion.
+    `tilt` rotates the joint frame about the base y axis to exercise arbitrary joint frames."""
+    origin = np.eye(4)
+    origin[:3, :3] = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), tilt)
+    if joint_type == "prismatic":
+        origin[:3, 3] = [0.05, 0.0, 0.0]
+        moving, axis, limits = box_part([-0.15, -0.15, -0.05], [0.2, 0.15, 0.05], "drawer"), [1.0, 0.0, 0.0], (0.0, 0.3)
+        handle = [0.2, 0.0, 0.0]
+    else:
+        origin[:3, 3] = [0.2, -0.2, 0.0]
+        moving, axis, limits = box_part([0.0, 0.0, -0.2], [0.02, 0.4, 0.2], "door"), [0.0, 0.0, 1.0], (0.0, 1.5)
+        handle = [0.02, 0.35, 0.0]
+    links = {"base": Link("base", collisions=[box_part([-0.2] * 3, [0.2] * 3, "body")]), "part": Link("part", collisions=[moving])}
+    joint = Joint("joint_0", joint_type, "base", "part", origin, np.array(axis), *limits)
+    return ArticulatedObject(
+        name=f"box_{joint_type}", folder=Path(f"/nonexistent/box_{joint_type}"), category="cabinet", anno_id="0",
+        links=links, joints=[joint], base_link="base", target_joint="joint_0", scale=1.0, physics=physics,
+        handle_points=np.array([handle]), handle_normal=np.array([1.0, 0.0, 0.0]),
+        bbox_min=np.full(3, -0.2), bbox_max=np.full(3, 0.2),
+    )
+
+
+def analytic_q(q0: float, tau: float, inertia: float, damping: float, t: np.ndarray) -> np.ndarray:
+    """q(t) of M q'' = tau - c q' from rest."""
+    return q0 + tau / damping * (t - inertia / damping * (1.0 - np.exp(-damping * t / inertia)))
+
+
+def push(backend: SapienBackend, obj: ArticulatedObject, force_local: np.ndarray) -> None:
+    """Hold a force fixed in the target link frame at its handle point (a constant generalized force)."""
+    poses = backend.link_poses()
+    points = transform_points(poses, obj.handle_points[0])
+    forces = np.einsum("nij,j->ni", quat_to_matrix(poses[:, 3:]), force_local)
+    backend.apply_force(forces, points)
+
+
+def generalized_force(obj: ArticulatedObject, force_local: np.ndarray) -> float:
+    j = obj.target
+    if obj.joint_type == "prismatic":
+        return float(force_local @ j.axis)
+    return float(np.cross(obj.handle_points[0], force_local) @ j.axis)  # the axis passes through the link origin
+
+
+def built(objects, poses, config: SimConfig = SimConfig()) -> SapienBackend:
+    backend = SapienBackend(config)
+    backend.build(objects, np.asarray(poses, float))
+    return backend
+
+
+def test_registered_and_versioned():
+    backend = make_backend("sapien")
+    assert isinstance(backend, SapienBackend) and backend.name == "sapien"
+    assert SapienBackend.simulator_version() == "sapien 3.0.3"
+
+
+@pytest.mark.parametrize("joint_type", ["prismatic", "revolute"])
+@pytest.mark.parametrize("physics", [PhysicsSpec(), PhysicsSpec(movable_link_mass=2.5, prismatic_damping=3.0, revolute_damping=0.2)])
+def test_constant_force_matches_analytic_solution(joint_type, physics):
+    obj = make_object(joint_type, physics, tilt=0.4)
+    model = obj.sim_model()
+    inertia, damping = effective_inertia(model), model.damping
+    lo, hi = obj.joint_range
+    steps, dt = 200, SimConfig().control_dt
+    # a force that opens the joint to about 70 % of its range in 200 steps
+    tau = 0.7 * (hi - lo) * damping / (steps * dt - inertia / damping)
+    lever = np.array([1.0, 0.0, 0.0]) if joint_type == "prismatic" else np.array([-1.0, 0.0, 0.0])
+    force_local = lever * tau / generalized_force(obj, lever)
+    backend = built([obj, obj], [[0.0, 0.0, 0.0, 0.0], [1.0, -2.0, 0.5, 2.1]])
+    q = np.zeros((steps, 2))
+    for k in range(steps):
+        push(backend, obj, force_local)
+        backend.step()
+        q[k] = backend.joint_positions()
+    expected = analytic_q(lo, tau, inertia, damping, dt * np.arange(1, steps + 1))
+    error = np.abs(q - expected[:, None]) / (hi - lo)
+    assert error.max() < 0.005, error.max()
+    assert np.sqrt((error**2).mean()) < 0.002
+    assert 0.6 < (q[-1, 0] - lo) / (hi - lo) < 0.8
+    backend.close()
+
+
+def test_effective_inertia_of_the_door_uses_the_parallel_axis():
+    model = make_object("revolute", PhysicsSpec(movable_link_mass=2.0)).sim_model()
+    size = np.array([0.02, 0.4, 0.4])
+    expected = 2.0 / 12.0 * (size[0] ** 2 + size[1] ** 2) + 2.0 * (0.01**2 + 0.2**2)
+    assert effective_inertia(model) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("joint_type", ["prismatic", "revolute"])
+def test_joint_force_equals_add_force_at_point_every_substep(joint_type):
+    """The held world force becomes a joint force once per step; PhysX's own point force, re-added each
+    substep at the same world point, must give the same motion."""
+    obj = make_object(joint_type, tilt=-0.3)
+    pose = [[0.3, 0.2, 0.1, 0.7]]
+    ours, reference = built([obj], pose), built([obj], pose)
+    local = np.array([0.4, 0.3, 0.2]) if joint_type == "prismatic" else np.array([-0.05, 0.02, 0.03])
+    link, scene = reference.instances[0].link, reference.scene
+    for _ in range(30):
+        point = transform_points(ours.link_poses(), obj.handle_points[0])
+        force = quat_to_matrix(ours.link_poses()[:, 3:]) @ local
+        ours.apply_force(force, point)
+        ours.step()
+        for _ in range(reference.config.substeps):
+            link.add_force_at_point(force[0].astype(np.float32), point[0].astype(np.float32))
+            scene.step()
+    q_ref = reference.instances[0].articulation.get_qpos()[0]
+    assert abs(ours.joint_positions()[0]) > 1e-3
+    assert ours.joint_positions()[0] == pytest.approx(q_ref, rel=1e-4, abs=1e-6)
+
+
+@pytest.mark.parametrize("joint_type", ["prismatic", "revolute"])
+def test_reads_are_current_after_writes_and_steps(joint_type):
+    obj = make_object(joint_type, tilt=0.6)
+    backend = built([obj, obj, obj], [[0, 0, 0, 0], [1, 1, 0, 1.0], [-1, 2, 0.3, -2.5]])
+
+    def assert_poses_match(base_poses, q):
+        for i, (pose, qi) in enumerate(zip(base_poses, q)):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = yaw_matrix(pose[3]), pose[:3]
+            T = T @ obj.link_transform(obj.target_link, qi)
+            read = backend.link_poses()[i]
+            assert np.allclose(read[:3], T[:3, 3], atol=1e-5)
+            assert np.allclose(quat_to_matrix(read[3:]), T[:3, :3], atol=1e-5)
+
+    base = np.array([[0, 0, 0, 0], [1, 1, 0, 1.0], [-1, 2, 0.3, -2.5]], float)
+    assert np.allclose(backend.joint_positions(), obj.joint_range[0])
+    assert_poses_match(base, backend.joint_positions())
+    backend.set_joint_state(np.array([1, 2]), np.array([0.1, 0.2]), np.array([0.5, -0.5]))
+    assert np.allclose(backend.joint_positions(), [0.0, 0.1, 0.2], atol=1e-6)
+    assert np.allclose(backend.joint_velocities(), [0.0, 0.5, -0.5], atol=1e-6)
+    assert_poses_match(base, backend.joint_positions())
+    base[0] = [3.0, -1.0, 0.2, 0.4]
+    backend.set_base_poses(np.array([0]), base[:1])
+    assert_poses_match(base, backend.joint_positions())
+    backend.step()
+    assert backend.joint_positions()[1] > 0.1 and backend.joint_positions()[2] < 0.2
+    assert_poses_match(base, backend.joint_positions())
+
+
+def test_force_is_cleared_after_the_step():
+    obj = make_object("prismatic")
+    backend = built([obj], [[0, 0, 0, 0]])
+    backend.set_joint_state(np.array([0]), np.array([0.1]), np.array([0.0]))
+    backend.apply_force(np.array([[2.0, 0.0, 0.0]]), transform_points(backend.link_poses(), obj.handle_points[0]))
+    backend.step()
+    v0 = backend.joint_velocities()[0]
+    backend.step()  # no force: the drawer coasts, slowed only by its damping
+    m, c = obj.physics.movable_link_mass, obj.physics.prismatic_damping
+    assert v0 > 0.05
+    assert backend.joint_velocities()[0] == pytest.approx(v0 * np.exp(-c / m * SimConfig().control_dt), rel=0.01)
+
+
+def test_overlapping_instances_do_not_collide():
+    obj = make_object("revolute")
+    lone, stacked = built([obj], [[0, 0, 0, 0]]), built([obj] * 4, [[0, 0, 0, 0]] * 4)
+    force = np.array([-0.3, 0.0, 0.0])
+    for _ in range(40):
+        push(lone, obj, force)
+        push(stacked, obj, force)
+        lone.step()
+        stacked.step()
+    assert lone.joint_positions()[0] > 0.3
+    assert np.allclose(stacked.joint_positions(), lone.joint_positions()[0], atol=1e-6)
+
+
+def test_physx_defaults_are_overridden_by_the_spec():
+    physics = PhysicsSpec(movable_link_mass=1.7, static_link_mass=12.0, revolute_damping=0.3)
+    backend = built([make_object("revolute", physics)], [[0, 0, 0, 0]])
+    inst = backend.instances[0]
+    base, link = inst.articulation.links
+    assert link.mass == pytest.approx(1.7) and base.mass == pytest.approx(12.0)
+    assert np.allclose(link.cmass_local_pose.p, [0.01, 0.2, 0.0], atol=1e-6)
+    for body in (base, link):
+        assert body.linear_damping == 0.0 and body.angular_damping == 0.0
+    assert inst.joint.friction == 0.0 and inst.joint.stiffness == 0.0
+    assert inst.joint.damping == pytest.approx(0.3)
+    assert np.allclose(inst.joint.limit, [[0.0, 1.5]])
+
+
+@pytest.mark.parametrize("friction, moves", [(0.05, True), (0.5, False)])
+def test_coulomb_joint_friction(friction, moves):
+    """Coulomb friction f against a constant generalized force tau: slides as tau - f when tau > f, sticks otherwise."""
+    obj = make_object("prismatic", PhysicsSpec(joint_friction=friction))
+    tau, steps = 0.2, 60
+    backend = built([obj], [[0, 0, 0, 0.3]])
+    for _ in range(steps):
+        push(backend, obj, np.array([tau, 0.0, 0.0]))
+        backend.step()
+    q = backend.joint_positions()[0]
+    if moves:
+        m, c = obj.physics.movable_link_mass, obj.physics.prismatic_damping
+        expected = analytic_q(0.0, tau - friction, m, c, np.array(steps * SimConfig().control_dt))
+        assert q == pytest.approx(float(expected), rel=0.01)
+    else:
+        assert abs(q) < 1e-5 and abs(backend.joint_velocities()[0]) < 1e-4
+
+
+def test_gravity_follows_the_config():
+    """A drawer sliding along world z: with gravity on it falls against its damping, with gravity off it stays."""
+    obj = make_object("prismatic", tilt=np.pi / 2)  # joint x axis -> base -z: q grows downwards
+    for gravity in (False, True):
+        backend = built([obj], [[0, 0, 1, 0]], SimConfig(gravity=gravity))
+        backend.set_joint_state(np.array([0]), np.array([0.0]))
+        for _ in range(4):
+            backend.step()
+        m, c = obj.physics.movable_link_mass, obj.physics.prismatic_damping
+        expected = analytic_q(0.0, m * 9.81, m, c, np.array(0.2)) if gravity else 0.0
+        assert backend.joint_positions()[0] == pytest.approx(float(expected), rel=0.01, abs=1e-6)
+
+
+def test_joint_limits_hold():
+    obj = make_object("prismatic")
+    backend = built([obj], [[0, 0, 0, 0]])
+    for _ in range(40):
+        push(backend, obj, np.array([50.0, 0.0, 0.0]))
+        backend.step()
+    assert backend.joint_positions()[0] == pytest.approx(obj.joint_range[1], abs=2e-3)
+    for _ in range(40):
+        push(backend, obj, np.array([-50.0, 0.0, 0.0]))
+        backend.step()
+    assert backend.joint_positions()[0] == pytest.approx(obj.joint_range[0], abs=2e-3)
+
+
+def test_degenerate_hull_is_a_clear_error():
+    obj = make_object("prismatic")
+    flat = replace(obj.links["part"].collisions[0], hull_vertices=np.eye(3))
+    obj.links["part"] = Link("part", collisions=[flat])
+    with pytest.raises(BackendError, match="moving hull 0"):
+        built([obj], [[0, 0, 0, 0]])
+
+
+def test_bare_step_rate_runs_the_plain_loop():
+    obj = make_object("prismatic")
+    rate = bare_step_rate([obj, obj], np.zeros((2, 4)), 5, np.array([1.0, 0.0, 0.0]))
+    assert np.isfinite(rate) and rate > 0.0
