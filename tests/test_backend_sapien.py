@@ -102,8 +102,8 @@ def test_constant_force_matches_analytic_solution(joint_type, physics):
         q[k] = backend.joint_positions()
     expected = analytic_q(lo, tau, inertia, damping, dt * np.arange(1, steps + 1))
     error = np.abs(q - expected[:, None]) / (hi - lo)
-    assert error.max() < 0.005, error.max()
-    assert np.sqrt((error**2).mean()) < 0.002
+    assert error.max() < 0.001, error.max()
+    assert np.sqrt((error**2).mean()) < 0.0005
     assert 0.6 < (q[-1, 0] - lo) / (hi - lo) < 0.8
     backend.close()
 

@@ -38,8 +38,10 @@ ROBOT_BIT = 1 << 0
 OBJECT_BIT = 1 << 1
 OBJECT_COLLISION_GROUPS = [OBJECT_BIT, ROBOT_BIT, 0, 0]
 VELOCITY_CAP = 1.0e4  # m/s and rad/s: far above any FLEX motion, so PhysX never clamps a velocity
-SOLVER_POSITION_ITERATIONS = 16
-SOLVER_VELOCITY_ITERATIONS = 4
+# With contacts disabled a one-joint articulation needs few iterations: at 4/1 the analytic checks and the hard
+# limits (held to 1e-7 under 200 N) were already unchanged; 10/1 leaves margin at no measurable cost.
+SOLVER_POSITION_ITERATIONS = 10
+SOLVER_VELOCITY_ITERATIONS = 1
 
 
 @dataclass
