@@ -4,7 +4,8 @@ A world force F held at a world point p for a control step is, for a welded base
 tau = F . dp/dq on the target joint: F . a (prismatic) or ((p - o) x F) . a (revolute), with a the joint axis and
 o a point on it, both in the world (what mj_applyFT would compute). It is written into qfrc_applied once per
 control step and cleared after it. The axes and anchors are constant for a welded base: they are read from
-MuJoCo (xaxis, xanchor) once after build and after every base-pose change.
+MuJoCo (xaxis, xanchor) once after build and after every base-pose change. Poses in MjData are stale after
+mj_step (they lag one substep), so each step ends with mj_kinematics (about 0.5 us for one instance, 4 us for 64).
 """
 
 from __future__ import annotations
@@ -42,39 +43,37 @@ class MujocoBackend(Backend):
     def _build(self, objects: list[ArticulatedObject], poses: np.ndarray) -> None:
         self.model, self.index = build_model(objects, poses, self.config)
         self.data = mujoco.MjData(self.model)
-        n = len(objects)
-        idx = self.index
+        n, idx, d = len(objects), self.index, self.data
         self._revolute = np.array([sm.joint_type == "revolute" for sm in idx.sim_models])
-        self._jnt = np.array([self.model.dof_jntid[d] for d in idx.dof_adr], dtype=np.int64)
-        self._tau = np.zeros(n)
-        self._tau_point = np.zeros(n)
-        self._jac = np.zeros((n, 3))
-        self._q, self._qd = np.zeros(n), np.zeros(n)
-        self._pose = np.zeros((n, 7))
-        self._xpos, self._xquat = np.zeros((n, 3)), np.zeros((n, 4))
-        self.data.qpos[idx.qpos_adr] = [sm.lower for sm in idx.sim_models]
+        # Persistent views into MjData for the step path (valid for the life of self.data).
+        self._qpos, self._qvel = d.qpos[idx.slice("qpos_adr")], d.qvel[idx.slice("dof_adr")]
+        self._qfrc = d.qfrc_applied[idx.slice("dof_adr")]
+        self._xpos, self._xquat = d.xpos[idx.slice("moving_body")], d.xquat[idx.slice("moving_body")]
+        # Read buffers (what the reads return) and the homogeneous application points.
+        self._q, self._qd, self._pose = np.zeros(n), np.zeros(n), np.zeros((n, 7))
+        self._pose_pos, self._pose_quat = self._pose[:, :3], self._pose[:, 3:]
+        self._points = np.ones((n, 4))
+        self._qpos[:] = [sm.lower for sm in idx.sim_models]
         self._refresh_axes()
 
     def _refresh_axes(self) -> None:
-        """Recompute world axes/anchors (constant while bases stay put) and every read."""
+        """Recompute the world axes/anchors (constant while the bases stay put) and every read."""
         mujoco.mj_kinematics(self.model, self.data)
-        axis = self.data.xaxis[self._jnt]
-        anchor = self.data.xanchor[self._jnt]
+        axis = self.data.xaxis[self.index.joint]
+        anchor = self.data.xanchor[self.index.joint]
         rev = self._revolute[:, None]
-        # tau = F . (c + A p): c = a (prismatic) or -a x o (revolute); A = skew(a) (revolute) or 0.
-        self._jac_const = np.where(rev, -np.cross(axis, anchor), axis)
-        self._jac_point = skew(np.where(rev, axis, 0.0))
+        # tau = F . (J @ [p, 1]) with J = [0 | a] (prismatic) or [skew(a) | -a x o] (revolute): J [p, 1] = dp/dq.
+        self._jac = np.zeros((self.num_instances, 3, 4))
+        self._jac[:, :, :3] = skew(np.where(rev, axis, 0.0))
+        self._jac[:, :, 3] = np.where(rev, -np.cross(axis, anchor), axis)
         self._read()
 
     def _read(self) -> None:
         """Copy joint state and target-link poses of the current MjData into the read buffers."""
-        idx, d = self.index, self.data
-        np.take(d.qpos, idx.qpos_adr, out=self._q)
-        np.take(d.qvel, idx.dof_adr, out=self._qd)
-        np.take(d.xpos, idx.moving_body, axis=0, out=self._xpos)
-        np.take(d.xquat, idx.moving_body, axis=0, out=self._xquat)
-        self._pose[:, :3] = self._xpos
-        self._pose[:, 3:] = self._xquat
+        np.copyto(self._q, self._qpos)
+        np.copyto(self._qd, self._qvel)
+        np.copyto(self._pose_pos, self._xpos)
+        np.copyto(self._pose_quat, self._xquat)
 
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
         bodies = self.index.static_body[ids]
@@ -90,16 +89,14 @@ class MujocoBackend(Backend):
         self._read()
 
     def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
-        np.einsum("nij,nj->ni", self._jac_point, points, out=self._jac)
-        self._jac += self._jac_const
-        np.einsum("ni,ni->n", forces, self._jac, out=self._tau)
-        self.data.qfrc_applied[self.index.dof_adr] = self._tau
+        self._points[:, :3] = points
+        np.einsum("ni,nij,nj->n", forces, self._jac, self._points, out=self._qfrc)
 
     def step(self) -> None:
         if self.data is None:
             raise BackendError("step() called before build()")
         mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
-        self.data.qfrc_applied[self.index.dof_adr] = 0.0
+        self._qfrc.fill(0.0)
         mujoco.mj_kinematics(self.model, self.data)
         self._read()
 

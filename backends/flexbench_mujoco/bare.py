@@ -9,30 +9,37 @@ import mujoco
 import numpy as np
 
 from flexbench.backends.base import SimConfig
+from flexbench.geometry import transform_points
 from flexbench.objects.model import ArticulatedObject
 from flexbench_mujoco.scene import build_model
 
 
 def bare_step_rate(
-    objects: Sequence[ArticulatedObject], poses: np.ndarray, n_steps: int, force: float, config: SimConfig | None = None
+    objects: Sequence[ArticulatedObject],
+    poses: np.ndarray,
+    n_steps: int,
+    force: np.ndarray,
+    config: SimConfig | None = None,
 ) -> float:
-    """Control steps per second of the leanest loop: write a constant generalized force into qfrc_applied,
-    mj_step `substeps` times, read qpos. The force is `force` N along each instance's opening direction at its
-    first handle point (tau = force for prismatic joints, force * lever arm for revolute ones)."""
+    """Control steps/s of the leanest loop on the same MjModel: copy a generalized force into qfrc_applied,
+    mj_step `substeps` times, read every joint position. The generalized force is the world `force` ((3,) or
+    (N, 3), N) held at each instance's first handle point, converted once by mj_applyFT before the timed loop."""
     config = config or SimConfig()
     model, index = build_model(list(objects), np.asarray(poses, dtype=np.float64), config)
     data = mujoco.MjData(model)
     data.qpos[index.qpos_adr] = [sm.lower for sm in index.sim_models]
-    tau = np.empty(len(objects))
-    for i, (obj, sm) in enumerate(zip(objects, index.sim_models)):
-        h = obj.handle_points[0]
-        lever = np.linalg.norm(h - (h @ sm.axis) * sm.axis)
-        tau[i] = force if sm.joint_type == "prismatic" else force * lever
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)  # mj_applyFT's Jacobian needs subtree COMs
+    link_poses = np.concatenate([data.xpos[index.moving_body], data.xquat[index.moving_body]], axis=1)
+    points = transform_points(link_poses, np.array([obj.handle_points[0] for obj in objects]))
+    forces = np.broadcast_to(np.asarray(force, dtype=np.float64), (len(objects), 3))
+    qfrc = np.zeros(model.nv)
+    for body, f, p in zip(index.moving_body, forces, points):
+        mujoco.mj_applyFT(model, data, f, np.zeros(3), p, int(body), qfrc)
     q = np.empty(len(objects))
-    for step in range(n_steps + 10):  # the first 10 steps are a warm-up
-        if step == 10:
-            start = time.perf_counter()
-        data.qfrc_applied[index.dof_adr] = tau
+    start = time.perf_counter()
+    for _ in range(n_steps):
+        data.qfrc_applied[:] = qfrc
         mujoco.mj_step(model, data, nstep=config.substeps)
         np.take(data.qpos, index.qpos_adr, out=q)
     return n_steps / (time.perf_counter() - start)

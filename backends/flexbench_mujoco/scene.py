@@ -14,10 +14,11 @@ Choices (documented because they differ from MuJoCo's defaults):
   bit 1. With no robot nothing can touch, so contact detection is disabled in `opt.disableflags`; a robot scene
   must clear mjDSBL_CONTACT.
 - Joint limits: MuJoCo limits are soft, acceleration-level spring-dampers (aref = -b v - k r, per unit of the
-  joint's effective inertia M). PhysicsSpec's force-level stiffness K and damping B map to solref
-  (timeconst, dampratio) = (2 M / B, B / (2 sqrt(K M))); MuJoCo clamps timeconst to >= 2 timesteps for
-  stability (refsafe), which is the stiffest stable limit. solimp (0.99, 0.99, ...) makes the impedance d
-  constant and close to 1, so the limit acts with nearly the full reference acceleration.
+  joint's effective inertia M; b = 2 / timeconst, k = 1 / (timeconst dampratio)^2). PhysicsSpec's force-level
+  stiffness K and damping B give timeconst = max(2 M / B, 2 timestep) (b = B / M, clamped to MuJoCo's stiffest
+  stable value) and dampratio = sqrt(B / (2 timeconst K)), which keeps the limit's slow creep rate k / b = K / B
+  and reduces to the exact (2 M / B, B / (2 sqrt(K M))) when nothing is clamped. solimp (0.99, 0.99, ...) makes
+  the impedance d constant and close to 1, so the limit acts with nearly its full reference acceleration.
 - Integrator implicitfast: joint damping is integrated implicitly, stable for any damping / inertia ratio.
 """
 
@@ -38,13 +39,25 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class SceneIndex:
-    """Per-instance indices into the compiled model, and the instances' SimModels (instance axis first)."""
+    """Per-instance indices into the compiled model, and the instances' SimModels (instance axis first).
+
+    The layout is regular by construction, so each index array is also a slice: the step path reads MjData
+    through views (no fancy-index copies)."""
 
     static_body: np.ndarray  # (N,) body ids of the welded static bodies
     moving_body: np.ndarray  # (N,) body ids of the moving (target link) bodies
+    joint: np.ndarray  # (N,) joint ids of the target joints
     qpos_adr: np.ndarray  # (N,) qpos address of each target joint
     dof_adr: np.ndarray  # (N,) dof address of each target joint
     sim_models: list[SimModel]
+
+    def slice(self, field: str) -> slice:
+        """The index array `field` as an equivalent slice (it is an arithmetic progression by construction)."""
+        idx = getattr(self, field)
+        step = int(idx[1] - idx[0]) if len(idx) > 1 else 1
+        if step <= 0 or not np.array_equal(idx, idx[0] + step * np.arange(len(idx))):
+            raise BackendError(f"internal: {field} indices {idx.tolist()} are not evenly spaced")
+        return slice(int(idx[0]), int(idx[-1]) + 1, step)
 
 
 def yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -68,7 +81,8 @@ def limit_solref(sm: SimModel, timestep: float) -> tuple[float, float]:
     m, k, b = effective_inertia(sm), sm.limit_stiffness, sm.limit_damping
     if k <= 0 or b <= 0:
         raise BackendError(f"limit_stiffness and limit_damping must be > 0, got {k} and {b}")
-    return max(2.0 * m / b, 2.0 * timestep), b / (2.0 * np.sqrt(k * m))
+    timeconst = max(2.0 * m / b, 2.0 * timestep)
+    return timeconst, float(np.sqrt(b / (2.0 * timeconst * k)))
 
 
 def _mesh_name(spec: mujoco.MjSpec, key: str, vertices: np.ndarray) -> str:
@@ -111,18 +125,16 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
     spec.option.gravity = [0.0, 0.0, -GRAVITY if config.gravity else 0.0]
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
-    sim_models: dict[int, SimModel] = {}
+    unique: dict[int, tuple[int, SimModel]] = {}  # id(object) -> (its mesh-name prefix, its SimModel)
     per_instance: list[SimModel] = []
     for i, (obj, pose) in enumerate(zip(objects, poses)):
-        key = id(obj)
-        if key not in sim_models:
+        if id(obj) not in unique:
             try:
-                sim_models[key] = obj.sim_model()
+                unique[id(obj)] = (len(unique), obj.sim_model())
             except ValueError as exc:
                 raise BackendError(str(exc)) from exc
-        sm = sim_models[key]
+        u, sm = unique[id(obj)]
         per_instance.append(sm)
-        u = list(sim_models).index(key)
 
         static = spec.worldbody.add_body(name=f"static_{i}", pos=pose[:3].tolist(), quat=yaw_quat(pose[3]).tolist())
         com, inertia = _box_inertia(sm.static_mass, sm.static_hulls)
@@ -166,6 +178,7 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
     index = SceneIndex(
         static_body=body("static"),
         moving_body=body("moving"),
+        joint=np.array([j.id for j in joints], dtype=np.int64),
         qpos_adr=np.array([int(j.qposadr[0]) for j in joints], dtype=np.int64),
         dof_adr=np.array([int(j.dofadr[0]) for j in joints], dtype=np.int64),
         sim_models=per_instance,

@@ -1,0 +1,72 @@
+"""Cross-backend consistency: drive one object with the same force profile on any backend, compare trajectories.
+
+The profile is computed here from the object and the backend's current link pose, never by a backend: a force
+along the opening direction at the centroid of the handle region, constant in magnitude, pushing open for the
+first half of the episode and closed for the second. Its magnitude makes the joint cross its range in about
+60 % of a half at terminal speed, so each half has free motion, a transient and a stretch held at a limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexbench.backends import make_backend
+from flexbench.backends.base import SimConfig
+from flexbench.geometry import quat_rotate, transform_points
+from flexbench.objects.model import ArticulatedObject
+
+# A base pose off the origin and turned, so every frame conversion of a backend is exercised.
+CONSISTENCY_POSE = np.array([[0.3, -0.2, 0.1, 0.7]])
+CROSSING_FRACTION = 0.6
+
+
+def opening_directions(obj: ArticulatedObject, link_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Unit world directions (N, 3) in which `points` on the target links move as the joint opens (dp/dq).
+    The link frame is the joint frame, so the axis (joint frame) passes through the link origin."""
+    axis = quat_rotate(link_poses[:, 3:7], np.broadcast_to(obj.target.axis, points.shape))
+    if obj.joint_type == "prismatic":
+        return axis
+    tangent = np.cross(axis, points - link_poses[:, :3])
+    return tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
+
+
+def handle_point(obj: ArticulatedObject) -> np.ndarray:
+    """The force-application point of the profile in the target link frame: the handle region's centroid."""
+    return obj.handle_points.mean(axis=0)
+
+
+def profile_force(obj: ArticulatedObject, steps: int, config: SimConfig) -> float:
+    """Force magnitude (N) whose terminal joint speed crosses the range in CROSSING_FRACTION of half the run."""
+    lower, upper = obj.joint_range
+    speed = (upper - lower) / (CROSSING_FRACTION * (steps // 2) * config.control_dt)
+    if obj.joint_type == "prismatic":
+        return obj.physics.prismatic_damping * speed
+    h, a = handle_point(obj), obj.target.axis
+    lever = float(np.linalg.norm(h - (h @ a) * a))
+    return obj.physics.revolute_damping * speed / lever
+
+
+def run_force_profile(backend_name: str, obj: ArticulatedObject, steps: int = 200, config: SimConfig | None = None) -> np.ndarray:
+    """Joint positions (steps + 1,) of `obj` on `backend_name`, from its lower limit at rest, under the profile."""
+    config = config or SimConfig()
+    magnitude = profile_force(obj, steps, config)
+    local = handle_point(obj)[None]
+    q = np.empty(steps + 1)
+    with make_backend(backend_name, config) as backend:
+        backend.build([obj], CONSISTENCY_POSE)
+        backend.set_joint_state(np.array([0]), np.array([obj.joint_range[0]]))
+        q[0] = backend.joint_positions()[0]
+        for t in range(steps):
+            poses = backend.link_poses()
+            points = transform_points(poses, local)
+            sign = 1.0 if t < steps // 2 else -1.0
+            backend.apply_force(sign * magnitude * opening_directions(obj, poses, points), points)
+            backend.step()
+            q[t + 1] = backend.joint_positions()[0]
+    return q
+
+
+def rms_percent_of_range(a: np.ndarray, b: np.ndarray, obj: ArticulatedObject) -> float:
+    """RMS difference of two joint trajectories as a percentage of the object's joint range."""
+    lower, upper = obj.joint_range
+    return float(100.0 * np.sqrt(np.mean((a - b) ** 2)) / (upper - lower))
