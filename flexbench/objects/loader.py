@@ -107,7 +107,7 @@ def load_object(
         bbox_max=np.zeros(3),
         warnings=warnings,
     )
-    _require_target_geometry(obj, folder / "mobility.urdf")
+    _require_target_geometry(obj, robot, meshes)
     obj.handle_points, obj.handle_normal = _handle_region(obj)
     obj.bbox_min, obj.bbox_max = _bbox(obj)
     _cross_check_bounding_box(obj, robot)
@@ -345,13 +345,18 @@ def _scaled_links(robot: UrdfRobot, paths: dict[str, Path], meshes: Meshes, labe
     return links
 
 
-def _require_target_geometry(obj: ArticulatedObject, shown: Path) -> None:
-    """Fail when the target's moving part has no collision mesh, naming the first broken mesh if there was one."""
-    if any(obj.links[name].collisions for name in obj.moving_links()):
+def _require_target_geometry(obj: ArticulatedObject, robot: UrdfRobot, meshes: Meshes) -> None:
+    """Fail when the target's moving part has no collision mesh, naming its first broken mesh file if any."""
+    moving = obj.moving_links()
+    if any(obj.links[name].collisions for name in moving):
         return
-    broken = [w for w in obj.warnings if "that part is skipped" in w]
-    detail = f" (first mesh problem: {broken[0].removesuffix('; that part is skipped')})" if broken else ""
-    raise ObjectError(shown, f"target link '{obj.target_link}' has no usable collision geometry{detail}")
+    problem = f"target link '{obj.target_link}' has no usable collision geometry"
+    for name in moving:
+        for ref in robot.links[name].collisions + robot.links[name].visuals:
+            error = meshes[ref.filename]
+            if isinstance(error, MeshError):
+                raise ObjectError(error.path, f"{error.problem}; {problem}", error.line)
+    raise ObjectError(obj.folder / "mobility.urdf", problem)
 
 
 def _moving_triangles(obj: ArticulatedObject, parts_of) -> tuple[np.ndarray, np.ndarray]:
