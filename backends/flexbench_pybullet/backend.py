@@ -126,21 +126,27 @@ class PybulletBackend(Backend):
         self._disconnect()
 
 
-def bare_step_rate(objects: Sequence[ArticulatedObject], poses: np.ndarray, n_steps: int, force: np.ndarray) -> float:
-    """Control steps/s of the bare PyBullet loop (force re-applied each substep at each instance's first handle
-    point, stepSimulation, joint-state read) on a backend's own client: the floor under `PybulletBackend.step`."""
-    with PybulletBackend() as backend:
+def bare_step_rate(
+    objects: Sequence[ArticulatedObject],
+    poses: np.ndarray,
+    n_steps: int,
+    force: np.ndarray,
+    config: SimConfig | None = None,
+) -> float:
+    """Control steps/s of the leanest loop on a backend's own client: each substep applyExternalForce of the world
+    `force` ((3,) or (N, 3), N) at each instance's first handle point, then stepSimulation; after each control
+    step read every joint state. No flexbench code runs inside the timed loop."""
+    with PybulletBackend(config) as backend:
         backend.build(objects, poses)
-        handles = np.array([obj.handle_points[0] for obj in objects])
-        points = transform_points(backend.link_poses(), handles).tolist()
-        forces = np.broadcast_to(np.asarray(force, dtype=np.float64), (len(objects), 3)).tolist()
-        held = list(zip(backend._bodies, forces, points))
-        client, substeps = backend._client, backend.config.substeps
+        points = transform_points(backend.link_poses(), np.array([obj.handle_points[0] for obj in objects]))
+        forces = np.broadcast_to(np.asarray(force, dtype=np.float64), (len(objects), 3))
+        held = list(zip(backend._bodies, forces.tolist(), points.tolist()))
+        apply, world, client = pybullet.applyExternalForce, pybullet.WORLD_FRAME, backend._client
         start = perf_counter()
         for _ in range(n_steps):
-            for _ in range(substeps):
+            for _ in range(backend.config.substeps):
                 for body, f, p in held:
-                    pybullet.applyExternalForce(body, TARGET_LINK, f, p, pybullet.WORLD_FRAME, physicsClientId=client)
+                    apply(body, TARGET_LINK, f, p, world, physicsClientId=client)
                 pybullet.stepSimulation(physicsClientId=client)
             for body in backend._bodies:
                 pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)

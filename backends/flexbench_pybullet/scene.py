@@ -14,8 +14,9 @@ Choices (documented because they differ from PyBullet's defaults):
   0.04 by default in PyBullet, is set to 0.
 - Joint friction (Coulomb) is the joint's velocity motor with target velocity 0 and maximum force
   `joint_friction`; with friction 0 this is exactly PyBullet's recipe to disable the default motor.
-- Joint limits are PyBullet's hard limit constraint (`jointLowerLimit/jointUpperLimit`): it has no
-  stiffness/damping setting, so `limit_stiffness`/`limit_damping` are not used (measured overshoot < 0.1 mm).
+- Joint limits are PyBullet's hard limit constraint (`jointLowerLimit/jointUpperLimit`; none if a limit is
+  infinite): it has no stiffness/damping setting, so `limit_stiffness`/`limit_damping` are not used (measured
+  overshoot under 20 N: 0.05 mm). A new instance starts at its lower limit, like on every backend.
 - Collisions: object bodies are in group bit 0 with mask bit 1, so two object bodies never collide (within an
   instance or across instances) and bit 1 stays free for a future robot (group bit 1, mask bit 0).
 """
@@ -109,16 +110,21 @@ def create_instance(client: int, shapes: ShapeCache, model: SimModel, pose: np.n
         )
         pybullet.setCollisionFilterGroupMask(body, link, OBJECT_GROUP, ROBOT_GROUP, physicsClientId=client)
     pybullet.changeDynamics(
-        body,
-        TARGET_LINK,
-        localInertiaDiagonal=inertial.inertia.tolist(),
-        jointDamping=model.damping,
-        jointLowerLimit=model.lower,
-        jointUpperLimit=model.upper,
+        body, TARGET_LINK, localInertiaDiagonal=inertial.inertia.tolist(), jointDamping=model.damping,
         physicsClientId=client,
     )
+    if np.isfinite([model.lower, model.upper]).all():
+        pybullet.changeDynamics(
+            body, TARGET_LINK, jointLowerLimit=model.lower, jointUpperLimit=model.upper, physicsClientId=client
+        )
     pybullet.setJointMotorControl2(
         body, TARGET_LINK, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=model.joint_friction,
         physicsClientId=client,
     )
+    pybullet.resetJointState(body, TARGET_LINK, initial_position(model), 0.0, physicsClientId=client)
     return body
+
+
+def initial_position(model: SimModel) -> float:
+    """Where a freshly built instance starts: the closed end of its range (the lower limit), 0 if unlimited."""
+    return model.lower if np.isfinite(model.lower) else 0.0
