@@ -1,0 +1,217 @@
+"""MuJoCo-specific checks: the built MjModel carries the object's physics, the force semantics are exact, limits
+hold, reads are current, instances are independent. Cross-backend conformance lives in test_backend_conformance."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from flexbench.backends import SimConfig, make_backend
+from flexbench.geometry import quat_to_matrix, transform_points, yaw_matrix
+from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec
+from flexbench_mujoco import MujocoBackend, bare_step_rate
+from flexbench_mujoco.scene import OBJECT_CONAFFINITY
+
+POSE = np.array([[0.5, 0.2, 0.1, 0.4]])
+
+
+def box_part(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> MeshPart:
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], dtype=float)
+    return MeshPart(path=Path("box.obj"), name="box", vertices=v, faces=np.zeros((0, 3), int), hull_vertices=v, coplanar=False)
+
+
+def cabinet(kind: str, upper: float, physics: PhysicsSpec = PhysicsSpec()) -> ArticulatedObject:
+    """A box cabinet with a drawer sliding along +x, or a door hinged about z at its left edge."""
+    origin = np.eye(4)
+    if kind == "prismatic":
+        origin[:3, 3] = (0.3, 0.0, 0.4)
+        child, axis, handle = box_part((-0.25, -0.25, -0.1), (0.02, 0.25, 0.1)), (1.0, 0.0, 0.0), (0.02, 0.0, 0.0)
+    else:
+        origin[:3, 3] = (0.3, -0.3, 0.4)
+        child, axis, handle = box_part((0.0, 0.0, -0.3), (0.02, 0.5, 0.3)), (0.0, 0.0, 1.0), (0.02, 0.45, 0.0)
+    return ArticulatedObject(
+        name=f"box_{kind}", folder=Path(f"box_{kind}"), category="cabinet", anno_id="0",
+        links={"base": Link("base", collisions=[box_part((-0.3, -0.3, 0.0), (0.3, 0.3, 0.8))]),
+               "door": Link("door", collisions=[child])},
+        joints=[Joint("hinge", kind, "base", "door", origin, np.array(axis), 0.0, upper)],
+        base_link="base", target_joint="hinge", scale=1.0, physics=physics,
+        handle_points=np.array([handle]), handle_normal=np.array([1.0, 0.0, 0.0]),
+        bbox_min=np.array([-0.3, -0.3, 0.0]), bbox_max=np.array([0.6, 0.3, 0.8]),
+    )
+
+
+def effective_inertia(obj: ArticulatedObject) -> float:
+    """Mass (prismatic) or moment of inertia about the hinge (parallel-axis theorem), from the SimModel."""
+    sm = obj.sim_model()
+    if sm.joint_type == "prismatic":
+        return sm.moving_inertial.mass
+    a, c = sm.axis, sm.moving_inertial.com
+    return float(a @ (sm.moving_inertial.inertia * a) + sm.moving_inertial.mass * np.sum(np.cross(c, a) ** 2))
+
+
+def built(objects: list[ArticulatedObject], poses: np.ndarray, config: SimConfig | None = None) -> MujocoBackend:
+    backend = make_backend("mujoco", config)
+    backend.build(objects, poses)
+    return backend
+
+
+def test_registered_and_versioned() -> None:
+    backend = make_backend("mujoco")
+    assert isinstance(backend, MujocoBackend) and backend.name == "mujoco"
+    assert backend.simulator_version() == "mujoco 3.9.0"
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute"])
+def test_model_carries_the_physics_spec(kind: str) -> None:
+    physics = PhysicsSpec(movable_link_mass=2.5, prismatic_damping=3.0, revolute_damping=0.7, joint_friction=0.2)
+    obj = cabinet(kind, 1.0, physics)
+    b = built([obj], POSE)
+    m, dof = b.model, b.index.dof_adr[0]
+    assert m.body_mass[b.index.moving_body[0]] == pytest.approx(2.5)
+    assert m.dof_damping[dof] == pytest.approx(3.0 if kind == "prismatic" else 0.7)
+    assert m.dof_frictionloss[dof] == pytest.approx(0.2)
+    assert m.dof_armature[dof] == 0.0
+    # Mass matrix from the explicit inertia alone: the mesh geoms add nothing.
+    assert m.dof_M0[dof] == pytest.approx(effective_inertia(obj), rel=1e-9)
+    assert m.jnt_range[b.index.joint[0]].tolist() == pytest.approx([0.0, 1.0])
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute"])
+def test_constant_force_matches_the_damped_solution(kind: str) -> None:
+    """Gravity off, a world force held at a world point: q(t) = tau/c (t - M/c (1 - exp(-c t / M)))."""
+    obj = cabinet(kind, 100.0)
+    b = built([obj], POSE)
+    force = np.array([[-3.0, 2.0, 1.0]]) if kind == "revolute" else np.array([[3.0, -2.0, 1.0]])
+    R = yaw_matrix(POSE[0, 3])
+    axis = R @ obj.target.axis
+    point = transform_points(b.link_poses(), obj.handle_points[:1])
+    origin = b.link_poses()[0, :3]
+    tau = force[0] @ axis if kind == "prismatic" else np.cross(point[0] - origin, force[0]) @ axis
+    assert tau > 0.5
+    M, c = effective_inertia(obj), obj.physics.prismatic_damping if kind == "prismatic" else obj.physics.revolute_damping
+    q = []
+    for _ in range(40):
+        if kind == "prismatic":  # keep the point on the drawer; a prismatic joint's tau does not depend on it
+            point = transform_points(b.link_poses(), obj.handle_points[:1])
+        b.apply_force(force, point)
+        b.step()
+        q.append(b.joint_positions()[0])
+    t = 0.05 * np.arange(1, 41)
+    expected = tau / c * (t - M / c * (1 - np.exp(-c * t / M)))
+    np.testing.assert_allclose(q, expected, atol=1e-3 * expected.max())
+
+
+def test_generalized_force_equals_mj_applyFT() -> None:
+    objs = [cabinet("prismatic", 0.3), cabinet("revolute", 1.5), cabinet("revolute", 1.5)]
+    poses = np.array([[0.0, 0.0, 0.0, 0.3], [2.0, 1.0, 0.2, -2.0], [-2.0, 0.5, 0.0, 3.0]])
+    b = built(objs, poses)
+    b.set_joint_state(np.arange(3), np.array([0.1, 0.7, 1.2]))
+    rng = np.random.default_rng(0)
+    forces = rng.normal(size=(3, 3)) * 5
+    points = transform_points(b.link_poses(), np.array([o.handle_points[0] for o in objs])) + rng.normal(size=(3, 3)) * 0.02
+    b.apply_force(forces, points)
+    d = mujoco.MjData(b.model)
+    d.qpos[:] = b.data.qpos
+    mujoco.mj_forward(b.model, d)
+    expected = np.zeros(b.model.nv)
+    for body, f, p in zip(b.index.moving_body, forces, points):
+        mujoco.mj_applyFT(b.model, d, f, np.zeros(3), p, int(body), expected)
+    np.testing.assert_allclose(b.data.qfrc_applied, expected, atol=1e-12)
+    b.step()
+    assert not b.data.qfrc_applied.any(), "held forces must be cleared after the step"
+
+
+@pytest.mark.parametrize("kind,limit", [("prismatic", 0.002), ("revolute", 0.01)])
+def test_limits_hold_a_20_newton_push(kind: str, limit: float) -> None:
+    """Read every 2 ms substep: the joint never passes a limit by more than 2 mm / 0.01 rad, pushed open then
+    closed with 20 N along the opening direction at the handle."""
+    obj = cabinet(kind, 0.3 if kind == "prismatic" else 1.5)
+    b = built([obj], POSE, SimConfig(control_dt=0.002, substeps=1))
+    q = []
+    for step in range(1000):
+        poses = b.link_poses()
+        point = transform_points(poses, obj.handle_points[:1])
+        axis = quat_to_matrix(poses[:, 3:])[0] @ obj.target.axis
+        direction = axis if kind == "prismatic" else np.cross(axis, point[0] - poses[0, :3])
+        sign = 1.0 if step < 500 else -1.0
+        b.apply_force(sign * 20.0 * direction[None] / np.linalg.norm(direction), point)
+        b.step()
+        q.append(b.joint_positions()[0])
+    q = np.array(q)
+    lower, upper = obj.joint_range
+    assert q[:500].max() == pytest.approx(upper, abs=limit) and q[:500].max() <= upper + limit
+    assert q[500:].min() >= lower - limit and q[-1] == pytest.approx(lower, abs=limit)
+
+
+def test_reads_are_current_after_writes_and_steps() -> None:
+    """Link poses equal the base pose composed with the object's own forward kinematics at the read q."""
+    objs = [cabinet("prismatic", 0.3), cabinet("revolute", 1.5)]
+    poses = np.array([[0.5, 0.2, 0.1, 0.4], [-1.0, 2.0, 0.0, -2.5]])
+    b = built(objs, poses)
+
+    def expected_poses() -> np.ndarray:
+        out = []
+        for obj, pose, q in zip(objs, poses, b.joint_positions()):
+            T = obj.link_transform(obj.target_link, q)
+            out.append((yaw_matrix(pose[3]) @ T[:3, 3] + pose[:3], yaw_matrix(pose[3]) @ T[:3, :3]))
+        return out
+
+    def check() -> None:
+        for (p, R), got in zip(expected_poses(), b.link_poses()):
+            np.testing.assert_allclose(got[:3], p, atol=1e-9)
+            np.testing.assert_allclose(quat_to_matrix(got[3:]), R, atol=1e-9)
+
+    check()
+    b.set_joint_state(np.array([0, 1]), np.array([0.2, 1.0]), np.array([0.1, -0.5]))
+    np.testing.assert_allclose(b.joint_positions(), [0.2, 1.0])
+    np.testing.assert_allclose(b.joint_velocities(), [0.1, -0.5])
+    check()
+    b.step()
+    assert b.joint_positions()[0] != pytest.approx(0.2)
+    check()
+    poses[1] = [3.0, -1.0, 0.3, 1.0]
+    b.set_base_poses(np.array([1]), poses[1:])
+    check()
+
+
+def test_base_pose_change_turns_the_force_axes() -> None:
+    """After a base turns by 90 degrees, a push along the old drawer axis does nothing, one along the new moves it."""
+    obj = cabinet("prismatic", 0.3)
+    b = built([obj], np.zeros((1, 4)))
+    b.set_base_poses(np.array([0]), np.array([[1.0, 0.0, 0.0, np.pi / 2]]))
+    for force, moves in (([5.0, 0.0, 0.0], False), ([0.0, 5.0, 0.0], True)):
+        b.set_joint_state(np.array([0]), np.array([0.1]))
+        b.apply_force(np.array([force]), b.link_poses()[:, :3].copy())
+        b.step()
+        assert (abs(b.joint_positions()[0] - 0.1) > 1e-3) == moves
+
+
+def test_instances_never_collide_and_bit_0_stays_free() -> None:
+    """Two instances in the same place: pushing one leaves the other at rest; with contact detection switched
+    back on the overlapping geoms still produce no contact; no geom uses bit 0."""
+    obj = cabinet("prismatic", 0.3)
+    b = built([obj, obj], np.zeros((2, 4)))
+    for _ in range(10):
+        b.apply_force(np.array([[5.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), b.link_poses()[:, :3].copy())
+        b.step()
+    assert b.joint_positions()[0] > 0.1 and b.joint_positions()[1] == 0.0
+    b.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    mujoco.mj_forward(b.model, b.data)
+    assert b.data.ncon == 0
+    contype, conaffinity = b.model.geom_contype, b.model.geom_conaffinity
+    assert not ((contype | conaffinity) & 1).any() and (conaffinity == OBJECT_CONAFFINITY).all()
+
+
+def test_meshes_are_shared_between_instances_of_one_object() -> None:
+    obj = cabinet("revolute", 1.5)
+    b = built([obj] * 5, np.array([[i, 0.0, 0.0, 0.1 * i] for i in range(5)]))
+    assert b.model.nmesh == 2 and b.model.ngeom == 10
+
+
+def test_bare_step_rate_runs_the_same_model() -> None:
+    objs = [cabinet("prismatic", 0.3), cabinet("revolute", 1.5)]
+    rate = bare_step_rate(objs, np.array([[0.0, 0.0, 0.0, 0.0], [2.0, 0.0, 0.0, 1.0]]), 5, np.array([1.0, 0.0, 0.0]))
+    assert np.isfinite(rate) and rate > 0
