@@ -40,7 +40,8 @@ def make_object(joint_type: str, physics: PhysicsSpec = PhysicsSpec(), tilt: flo
         origin[:3, 3] = [0.2, -0.2, 0.0]
         moving, axis, limits = box_part([0.0, 0.0, -0.2], [0.02, 0.4, 0.2], "door"), [0.0, 0.0, 1.0], (0.0, 1.5)
         handle = [0.02, 0.35, 0.0]
-    links = {"base": Link("base", collisions=[box_part([-0.2] * 3, [0.2] * 3, "body")]), "part": Link("part", collisions=[moving])}
+    body = box_part([-0.2] * 3, [0.2] * 3, "body")
+    links = {"base": Link("base", collisions=[body]), "part": Link("part", collisions=[moving])}
     joint = Joint("joint_0", joint_type, "base", "part", origin, np.array(axis), *limits)
     return ArticulatedObject(
         name=f"box_{joint_type}", folder=Path(f"/nonexistent/box_{joint_type}"), category="cabinet", anno_id="0",
@@ -83,7 +84,9 @@ def test_registered_and_versioned():
 
 
 @pytest.mark.parametrize("joint_type", ["prismatic", "revolute"])
-@pytest.mark.parametrize("physics", [PhysicsSpec(), PhysicsSpec(movable_link_mass=2.5, prismatic_damping=3.0, revolute_damping=0.2)])
+@pytest.mark.parametrize(
+    "physics", [PhysicsSpec(), PhysicsSpec(movable_link_mass=2.5, prismatic_damping=3.0, revolute_damping=0.2)]
+)
 def test_constant_force_matches_analytic_solution(joint_type, physics):
     obj = make_object(joint_type, physics, tilt=0.4)
     model = obj.sim_model()

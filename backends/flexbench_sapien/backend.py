@@ -44,7 +44,8 @@ class SapienBackend(Backend):
                     raise BackendError(str(exc)) from exc
         self.scene = make_scene(self.config)
         self.instances: list[Instance] = [
-            build_instance(self.scene, models[id(obj)], pose, f"{i}:{obj.name}") for i, (obj, pose) in enumerate(zip(objects, poses))
+            build_instance(self.scene, models[id(obj)], pose, f"{i}:{obj.name}")
+            for i, (obj, pose) in enumerate(zip(objects, poses))
         ]
         self._articulations = [inst.articulation for inst in self.instances]
         self._links = [inst.link for inst in self.instances]
@@ -66,6 +67,10 @@ class SapienBackend(Backend):
         self._q = np.zeros(n)
         self._qd = np.zeros(n)
         self._pose = np.zeros((n, 7))
+        # Link poses come from one `scene.pack_poses()` call: every entity's pose as float32 (qw, qx, qy, qz,
+        # x, y, z) in the order entities were added (SAPIEN 3's Scene::packEntityPoses); checked below.
+        order = {e.per_scene_id: k for k, e in enumerate(self.scene.entities)}
+        self._pose_rows = np.array([order[link.entity.per_scene_id] for link in self._links])
 
         friction = np.array([m.joint_friction for m in per_instance])
         self._friction_ids = np.flatnonzero(friction > 0.0)
@@ -77,6 +82,10 @@ class SapienBackend(Backend):
 
         q0 = np.array([m.lower if np.isfinite(m.lower) else 0.0 for m in per_instance])
         self._set_joint_state(np.arange(n), q0, np.zeros(n))
+        for link, read in zip(self._links, self._pose):
+            pose = link.entity_pose
+            if not (np.allclose(read[:3], pose.p, atol=1e-6) and np.allclose(read[3:], pose.q, atol=1e-6)):
+                raise BackendError(f"sapien {sapien.__version__}: scene.pack_poses() no longer matches entity poses")
 
     def _update_jacobians(self, ids: np.ndarray, poses: np.ndarray) -> None:
         for i, pose in zip(ids, poses):
@@ -140,13 +149,14 @@ class SapienBackend(Backend):
 
     # ---- reads ----------------------------------------------------------------------------------------------
     def _read(self, ids) -> None:
+        """Refresh the joint state of instances `ids` and every link pose."""
         for i in ids:
-            art, link = self._articulations[i], self._links[i]
+            art = self._articulations[i]
             self._q[i] = art.get_qpos()[0]
             self._qd[i] = art.get_qvel()[0]
-            pose = link.entity_pose
-            self._pose[i, :3] = pose.p
-            self._pose[i, 3:] = pose.q  # SAPIEN quaternions are (w, x, y, z), the flexbench order
+        packed = np.frombuffer(self.scene.pack_poses(), dtype=np.float32).reshape(-1, 7)[self._pose_rows]
+        self._pose[:, :3] = packed[:, 4:]
+        self._pose[:, 3:] = packed[:, :4]  # SAPIEN quaternions are (w, x, y, z), the flexbench order
 
     def joint_positions(self) -> np.ndarray:
         return self._q

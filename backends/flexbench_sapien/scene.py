@@ -145,8 +145,13 @@ def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name:
 
 
 def _attach_hulls(
-    body: physx.PhysxArticulationLinkComponent, hulls: list[np.ndarray], material: physx.PhysxMaterial, name: str, which: str
+    body: physx.PhysxArticulationLinkComponent,
+    hulls: list[np.ndarray],
+    material: physx.PhysxMaterial,
+    name: str,
+    which: str,
 ) -> None:
+    """Attach one convex shape per hull vertex set (PhysX cooks the hull), collision groups of an object."""
     for k, vertices in enumerate(hulls):
         try:
             shape = physx.PhysxCollisionShapeConvexMesh(
