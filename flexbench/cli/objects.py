@@ -44,6 +44,8 @@ def validate(
         typer.echo(json.dumps({"ok": failed == 0, "objects": reports}, indent=2))
     else:
         console = Console()
+        if not console.is_terminal:  # logs and pipes: wide enough that the joint table never truncates
+            console = Console(width=160)
         for report in reports:
             print_report(console, report)
         console.print(f"{len(reports) - failed}/{len(reports)} folders valid")
