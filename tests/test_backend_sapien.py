@@ -10,6 +10,8 @@ import pytest
 
 from flexbench.backends import BackendError, SimConfig, make_backend
 from flexbench.geometry import quat_to_matrix, transform_points, yaw_matrix
+from flexbench.objects.generate import generate_object
+from flexbench.objects.loader import load_object
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec, axis_angle_matrix
 
 from flexbench_sapien import SapienBackend, bare_step_rate
@@ -109,6 +111,30 @@ def test_constant_force_matches_analytic_solution(joint_type, physics):
     assert np.sqrt((error**2).mean()) < 0.0005
     assert 0.6 < (q[-1, 0] - lo) / (hi - lo) < 0.8
     backend.close()
+
+
+@pytest.mark.parametrize("source", ["7179:prismatic", "7179:revolute", "cabinet", "microwave"])
+def test_real_and_generated_objects_match_analytic_solution(source, tmp_path):
+    """The same analytic check on PartNet-Mobility sample 7179 (tray, door) and on generated objects,
+    pushing along the handle normal so that the joint opens to about 70 % of its range in 200 steps."""
+    if source.startswith("7179"):
+        obj = load_object(Path("/work/shared/partnet-mobility-samples/7179"), joint_type=source.split(":")[1])
+    else:
+        obj = load_object(generate_object(source, seed=0, index=1, out=tmp_path))
+    model = obj.sim_model()
+    inertia, damping = effective_inertia(model), model.damping
+    lo, hi = obj.joint_range
+    steps, dt = 200, SimConfig().control_dt
+    tau = 0.7 * (hi - lo) * damping / (steps * dt - inertia / damping)
+    force_local = obj.handle_normal * tau / generalized_force(obj, obj.handle_normal)
+    backend = built([obj, obj], [[0.0, 0.0, 0.0, 0.0], [2.0, 1.0, 0.0, -1.2]])
+    q = np.zeros((steps, 2))
+    for k in range(steps):
+        push(backend, obj, force_local)
+        backend.step()
+        q[k] = backend.joint_positions()
+    expected = analytic_q(lo, tau, inertia, damping, dt * np.arange(1, steps + 1))
+    assert np.abs(q - expected[:, None]).max() / (hi - lo) < 0.001
 
 
 def test_effective_inertia_of_the_door_uses_the_parallel_axis():
