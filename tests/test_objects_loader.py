@@ -292,3 +292,21 @@ def test_cli_validate_exit_codes_and_json() -> None:
     remote = runner.invoke(app, ["objects", "validate", "--json", "--link", "link_3", str(REMOTE)])
     assert remote.exit_code == 0 and json.loads(remote.stdout)["objects"][0]["target"]["link"] == "link_3"
     assert runner.invoke(app, ["objects", "validate", "--joint-type", "spherical", str(OVEN)]).exit_code == 2
+
+
+def test_cli_list_split(tmp_path: Path) -> None:
+    manifest = tmp_path / "real.yaml"
+    manifest.write_text(
+        "name: real\nroot: null\nsplits:\n  test:\n"
+        "    - {id: 7179, category: Oven, joint_type: revolute, link: link_3}\n"
+        "    - {id: 7179, category: Oven, joint_type: prismatic, scale: 0.4}\n"
+    )
+    result = runner.invoke(app, ["objects", "list", "--manifest", str(manifest), "--partnet-root", str(SAMPLES)])
+    assert result.exit_code == 0, result.output
+    assert "2 objects" in result.output and "link_3" in result.output
+    rows = [line for line in result.output.splitlines() if "7179" in line and "Oven" in line]
+    assert len(rows) == 2 and " 0.3 " in rows[0] and " 0.4 " in rows[1]
+    missing_root = runner.invoke(app, ["objects", "list", "--manifest", str(manifest)])
+    assert missing_root.exit_code == 2 and "--partnet-root" in missing_root.output
+    assert runner.invoke(app, ["objects", "list", "--manifest", str(manifest), "--split", "nope",
+                               "--partnet-root", str(SAMPLES)]).exit_code == 2

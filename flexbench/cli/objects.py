@@ -54,10 +54,29 @@ def validate(
 
 
 def list_objects(
-    split: Annotated[str, typer.Option("--split", help="Split name in the manifest (train, val, test, ...).")] = "test",
-    manifest: Annotated[Optional[Path], typer.Option("--manifest", help="Split manifest YAML (default: the bundled one).")] = None,
-    partnet_root: Annotated[Optional[Path], typer.Option("--partnet-root", help="Folder holding real PartNet-Mobility objects by id.")] = None,
+    split: Annotated[str, typer.Option("--split", help="Split name in the manifest (train, test, ...).")] = "test",
+    manifest: Annotated[Optional[str], typer.Option("--manifest", help="Manifest YAML path or bundled name (default: default).")] = None,
+    partnet_root: Annotated[Optional[Path], typer.Option("--partnet-root", help="Folder holding real PartNet-Mobility <id>/ folders.")] = None,
 ) -> None:
-    """List the objects of a dataset split: path, category, joint type and scale."""
-    typer.echo("not implemented yet: waits for flexbench.objects.splits", err=True)
-    raise typer.Exit(2)
+    """List the objects of a dataset split: id, category, joint type, scale, target link and folder.
+
+    Exit code 2 when the manifest or split is bad or an object folder is missing."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from flexbench.objects.loader import DEFAULT_SCALE
+    from flexbench.objects.splits import DEFAULT_MANIFEST, SplitError, load_split
+
+    try:
+        entries = load_split(manifest if manifest is not None else DEFAULT_MANIFEST, split, partnet_root)
+    except SplitError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    table = Table(title=f"split {split!r}: {len(entries)} objects", title_justify="left")
+    for column in ("id", "category", "joint type", "scale", "link", "folder"):
+        table.add_column(column)
+    for e in entries:
+        scale = e.scale if e.scale is not None else DEFAULT_SCALE[e.joint_type]
+        table.add_row(e.id, e.category, e.joint_type, f"{scale:g}", e.link or "auto", str(e.path))
+    console = Console()
+    (console if console.is_terminal else Console(width=160)).print(table)

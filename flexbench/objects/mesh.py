@@ -6,6 +6,7 @@ or symlink escapes, regular files only) and its size is checked with fstat befor
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import stat
@@ -131,18 +132,24 @@ def parse_obj(text: str, shown: Path) -> RawMesh:
             if len(fields) < 4:
                 raise MeshError(shown, "vertex needs 3 coordinates", lineno)
             try:
-                vertices.append((parse_number(fields[1]), parse_number(fields[2]), parse_number(fields[3])))
-            except ValueError as e:
-                raise MeshError(shown, f"bad vertex: {e}", lineno) from None
+                xyz = (float(fields[1]), float(fields[2]), float(fields[3]))
+            except ValueError:
+                xyz = (np.nan,)
+            if not all(map(math.isfinite, xyz)) or "_" in line:
+                raise MeshError(shown, f"bad vertex {' '.join(fields[1:4])!r}: expected 3 finite numbers", lineno)
+            vertices.append(xyz)
             continue
         if len(fields) < 4:
             raise MeshError(shown, "face needs at least 3 vertices", lineno)
         corners = []
         for token in fields[1:]:
             head = token.split("/", 1)[0]
-            if not re.fullmatch(r"[+-]?\d+", head) or int(head) == 0:
+            try:
+                k = int(head)
+            except ValueError:
+                k = 0
+            if k == 0 or "_" in head:
                 raise MeshError(shown, f"bad face index {token!r}", lineno)
-            k = int(head)
             k = k - 1 if k > 0 else len(vertices) + k
             if not 0 <= k < len(vertices):
                 raise MeshError(shown, f"face index {head} out of range (1..{len(vertices)} defined so far)", lineno)
@@ -168,7 +175,7 @@ def hull_vertices(vertices: np.ndarray) -> tuple[np.ndarray, bool]:
     from scipy.spatial import ConvexHull, QhullError  # imported here: scipy.spatial costs 0.2 s at import
 
     centred = vertices - vertices.mean(axis=0)
-    _, sing, basis = np.linalg.svd(centred, full_matrices=True)
+    basis = np.linalg.eigh(centred.T @ centred)[1].T  # principal directions, rows
     extent = np.ptp(centred @ basis.T, axis=0)
     thin = extent < FLAT_EXTENT
     if not thin.any():
