@@ -184,7 +184,7 @@ def test_reads_are_current_after_writes_and_steps(joint_type):
     assert np.allclose(backend.joint_positions(), obj.joint_range[0])
     assert_poses_match(base, backend.joint_positions())
     backend.set_joint_state(np.array([1, 2]), np.array([0.1, 0.2]), np.array([0.5, -0.5]))
-    assert np.allclose(backend.joint_positions(), [0.0, 0.1, 0.2], atol=1e-6)
+    assert backend.joint_positions().tolist() == [0.0, 0.1, 0.2]  # exactly what was written, not float32-rounded
     assert np.allclose(backend.joint_velocities(), [0.0, 0.5, -0.5], atol=1e-6)
     assert_poses_match(base, backend.joint_positions())
     base[0] = [3.0, -1.0, 0.2, 0.4]
@@ -193,6 +193,15 @@ def test_reads_are_current_after_writes_and_steps(joint_type):
     backend.step()
     assert backend.joint_positions()[1] > 0.1 and backend.joint_positions()[2] < 0.2
     assert_poses_match(base, backend.joint_positions())
+
+
+def test_a_joint_at_rest_reads_exactly_still():
+    obj = make_object("revolute")
+    backend = built([obj], [[0, 0, 0, 0.4]])
+    backend.set_joint_state(np.array([0]), np.array([0.123456789]))
+    for _ in range(3):
+        backend.step()
+    assert backend.joint_positions()[0] == 0.123456789 and backend.joint_velocities()[0] == 0.0
 
 
 def test_force_is_cleared_after_the_step():

@@ -65,6 +65,7 @@ class SapienBackend(Backend):
         self._qf = np.zeros(n, dtype=np.float32)
         self._qf_rows = [self._qf[i : i + 1] for i in range(n)]
         self._q = np.zeros(n)
+        self._q_rounding = np.zeros(n)
         self._qd = np.zeros(n)
         self._pose = np.zeros((n, 7))
         # Link poses come from one `scene.pack_poses()` call: every entity's pose as float32 (qw, qx, qy, qz,
@@ -107,10 +108,15 @@ class SapienBackend(Backend):
         self._read(ids)
 
     def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
-        for i, qi, qdi in zip(ids, q, qd):
+        """PhysX holds joint positions in float32: the rounding of each written position (at most half a float32
+        ulp, 3e-8 m at 0.5 m) is kept and added back to every read, so a written state reads back exactly and a
+        joint that PhysX leaves still never shows a spurious displacement (e.g. a negative dq at rest)."""
+        q32 = q.astype(np.float32)
+        self._q_rounding[ids] = q - q32
+        for i, qi, qdi in zip(ids, q32, qd.astype(np.float32)):
             art = self._articulations[i]
-            art.set_qpos(np.array([qi], dtype=np.float32))
-            art.set_qvel(np.array([qdi], dtype=np.float32))
+            art.set_qpos(qi.reshape(1))
+            art.set_qvel(qdi.reshape(1))
         self._read(ids)
 
     # ---- the step path --------------------------------------------------------------------------------------
@@ -152,7 +158,7 @@ class SapienBackend(Backend):
         """Refresh the joint state of instances `ids` and every link pose."""
         for i in ids:
             art = self._articulations[i]
-            self._q[i] = art.get_qpos()[0]
+            self._q[i] = art.get_qpos()[0] + self._q_rounding[i]
             self._qd[i] = art.get_qvel()[0]
         packed = np.frombuffer(self.scene.pack_poses(), dtype=np.float32).reshape(-1, 7)[self._pose_rows]
         self._pose[:, :3] = packed[:, 4:]
