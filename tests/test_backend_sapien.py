@@ -15,7 +15,7 @@ from flexbench.objects.loader import load_object
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec, axis_angle_matrix
 
 from flexbench_sapien import SapienBackend, bare_step_rate
-from flexbench_sapien.scene import OBJECT_BIT, ROBOT_BIT, effective_inertia, physx, sapien
+from flexbench_sapien.scene import ROBOT_BIT, effective_inertia, physx, sapien
 
 
 def box_part(lo, hi, name: str) -> MeshPart:
@@ -231,13 +231,14 @@ def test_overlapping_instances_do_not_collide():
 
 
 def test_a_robot_collision_group_still_touches_the_object():
-    """Object shapes ignore each other but not a body in the robot group: a ball thrown at the drawer shuts it."""
+    """Object shapes ignore each other but accept the robot group: a robot-group ball that itself accepts nothing
+    (so only the object's groups can enable the contact) shuts the drawer it is thrown at."""
     obj = make_object("prismatic")
     backend = built([obj], [[0, 0, 0, 0]])
     backend.set_joint_state(np.array([0]), np.array([0.15]))  # drawer front at x = 0.4
     ball = physx.PhysxRigidDynamicComponent()
     shape = physx.PhysxCollisionShapeSphere(radius=0.05, material=physx.PhysxMaterial(0.0, 0.0, 0.0))
-    shape.set_collision_groups([ROBOT_BIT, ROBOT_BIT | OBJECT_BIT, 0, 0])
+    shape.set_collision_groups([ROBOT_BIT, 0, 0, 0])
     ball.attach(shape)
     ball.mass = 5.0
     entity = sapien.Entity()
