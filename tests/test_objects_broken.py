@@ -16,11 +16,11 @@ URDF = "mobility.urdf"
 DRAWER = "textured_objs/drawer.obj"
 
 
-def edit(old: str, new: str, name: str = URDF) -> Callable[[Path], None]:
+def edit(old: str, new: str, name: str = URDF, count: int = 1) -> Callable[[Path], None]:
     def apply(folder: Path) -> None:
         text = (folder / name).read_text()
         assert old in text, old
-        (folder / name).write_text(text.replace(old, new, 1))
+        (folder / name).write_text(text.replace(old, new, count))
 
     return apply
 
@@ -131,6 +131,9 @@ CASES: dict[str, tuple[Callable[[Path], None], str, tuple[str, ...]]] = {
     "mesh_junk_50mb": (sparse(DRAWER, 50 * 2**20), DRAWER, ("52428800 bytes", "limit")),
     "mesh_fifo": (fifo(DRAWER), DRAWER, ("not a regular file",)),
     "mesh_scale_nan": (edit(f'<mesh filename="{DRAWER}"/>', f'<mesh filename="{DRAWER}" scale="nan 1 1"/>'), URDF + ":5", ("scale", "finite")),
+    "mesh_symlink_loop": (symlink(DRAWER, "drawer.obj"), DRAWER, ("cannot stat",)),
+    "mesh_is_directory": (edit(f'filename="{DRAWER}"', 'filename="textured_objs"', count=-1), "textured_objs", ("not a regular file",)),
+    "mesh_empty_reference": (edit(f'filename="{DRAWER}"', 'filename=""'), URDF + ":5", ("missing attribute 'filename'",)),
     "meta_not_json": (write("meta.json", "{model_cat: Oven"), "meta.json:1", ("not valid JSON",)),
     "meta_not_object": (write("meta.json", "[1, 2]"), "meta.json", ("JSON object",)),
     "meta_no_category": (write("meta.json", '{"anno_id": "1"}'), "meta.json", ("model_cat",)),
@@ -159,6 +162,8 @@ def test_broken_object_gives_one_line_error(case: str, minimal_object: Path, mon
     assert f"{folder / where}" in message, message
     for needle in needles:
         assert needle in message, message
+    if not case.startswith(("missing_urdf", "urdf_")):
+        assert any(p.endswith("mobility.urdf") for p in opened), "the open() spy saw nothing"
     root = os.path.realpath(folder)
     for path in opened:
         assert os.path.commonpath([root, os.path.realpath(path)]) == root, f"{case} read {path}"
@@ -185,6 +190,14 @@ def test_second_target_mesh_survives_a_broken_one(minimal_object: Path) -> None:
     obj = load_object(minimal_object)
     assert len(obj.links["link_0"].collisions) == 1
     assert any("flat.obj" in w for w in obj.warnings)
+
+
+def test_vertex_cap_bounds_hostile_reuse(minimal_object: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import flexbench.objects.loader as loader
+
+    monkeypatch.setattr(loader, "OBJECT_VERTEX_CAP", 31)  # 4 references of 8 vertices
+    with pytest.raises(ObjectError, match="32 mesh vertices"):
+        load_object(minimal_object)
 
 
 def test_object_cap_counts_every_mesh(minimal_object: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -60,6 +60,7 @@ HANDLE_POINTS = 256
 SURFACE_SAMPLES = 20000
 FAR_FROM_HINGE = 0.7  # revolute front region: points at >= 70 % of the part's largest hinge distance
 SEED = 0
+OBJECT_VERTEX_CAP = 5_000_000  # vertices over all mesh references: bounds hull work on a hostile URDF
 
 
 def load_object(
@@ -86,6 +87,10 @@ def load_object(
     category, anno_id = _read_meta(folder)
     labels = _read_semantics(folder, robot, warnings)
     paths, meshes = _read_meshes(folder, robot, warnings)
+    referenced = sum(len(m.vertices) for link in robot.links.values() for r in link.visuals + link.collisions
+                     if isinstance(m := meshes[r.filename], RawMesh))
+    if referenced > OBJECT_VERTEX_CAP:
+        raise ObjectError(folder / "mobility.urdf", f"references {referenced} mesh vertices in all, over the {OBJECT_VERTEX_CAP} limit per object")
     target = _choose_target(folder, robot, labels, meshes, target_link, joint_type)
     scale = scale if scale is not None else DEFAULT_SCALE["prismatic" if target.type == "prismatic" else "revolute"]
     links = _scaled_links(robot, paths, meshes, labels, scale)
@@ -396,11 +401,14 @@ def _handle_region(obj: ArticulatedObject) -> tuple[np.ndarray, np.ndarray]:
         radius = np.linalg.norm(points - np.outer(points @ axis, axis), axis=1)
         points = points[radius >= FAR_FROM_HINGE * radius.max()]
     normal = _motion_direction(joint.type, axis, points)
+    shown = obj.folder / "mobility.urdf"
     if normal is None:
-        raise ObjectError(obj.folder / "mobility.urdf", f"target link '{obj.target_link}' lies on its hinge axis; no point can turn it")
+        raise ObjectError(shown, f"target link '{obj.target_link}' has no pulling direction (it lies on or around its hinge axis)")
     height = points @ normal
     band = float(np.clip(0.05 * np.ptp(height), 0.003, 0.02))
     front = points[(height >= height.max() - band) & _opening(joint.type, axis, normal, points)]
+    if len(front) == 0:
+        raise ObjectError(shown, f"target link '{obj.target_link}' has no front face that a pull along {normal.round(3).tolist()} would open")
     pick = rng.choice(len(front), size=min(HANDLE_POINTS, len(front)), replace=False)
     return front[np.sort(pick)], normal
 

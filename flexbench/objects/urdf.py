@@ -13,7 +13,7 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from defusedxml.ElementTree import DefusedXMLParser
 
-from flexbench.objects.mesh import TEXT_FILE_CAP, ObjectError, parse_number, read_capped
+from flexbench.objects.mesh import TEXT_FILE_CAP, ObjectError, decode_text, parse_number, read_capped
 
 JOINT_TYPES = ("fixed", "prismatic", "revolute", "continuous")
 
@@ -77,12 +77,7 @@ class _Reader:
     def __init__(self, path: Path, shown: Path):
         self.shown = shown
         self.lines: dict[int, int] = {}
-        data = read_capped(path, TEXT_FILE_CAP, shown)
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as e:
-            raise ObjectError(shown, f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})") from None
-        self.root = self._parse(text)
+        self.root = self._parse(decode_text(read_capped(path, TEXT_FILE_CAP, shown), shown))
 
     def _parse(self, text: str) -> ET.Element:
         lines = self.lines
