@@ -8,6 +8,8 @@ first half of the episode and closed for the second. Its magnitude makes the joi
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from flexbench.backends import make_backend
@@ -20,14 +22,18 @@ CONSISTENCY_POSE = np.array([[0.3, -0.2, 0.1, 0.7]])
 CROSSING_FRACTION = 0.6
 
 
-def opening_directions(obj: ArticulatedObject, link_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Unit world directions (N, 3) in which `points` on the target links move as the joint opens (dp/dq).
-    The link frame is the joint frame, so the axis (joint frame) passes through the link origin."""
-    axis = quat_rotate(link_poses[:, 3:7], np.broadcast_to(obj.target.axis, points.shape))
-    if obj.joint_type == "prismatic":
-        return axis
+def joint_axes(objects: Sequence[ArticulatedObject]) -> tuple[np.ndarray, np.ndarray]:
+    """Target joint axes in their link frames (N, 3) and which joints are revolute (N,), for opening_directions."""
+    return np.array([obj.target.axis for obj in objects]), np.array([obj.joint_type == "revolute" for obj in objects])
+
+
+def opening_directions(axes: np.ndarray, revolute: np.ndarray, link_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Unit world directions (N, 3) in which `points` on the target links move as the joints open (dp/dq).
+    The link frame is the joint frame, so each axis (link frame) passes through its link's origin."""
+    axis = quat_rotate(link_poses[:, 3:7], axes)
     tangent = np.cross(axis, points - link_poses[:, :3])
-    return tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    return np.where(revolute[:, None], tangent, axis)
 
 
 def handle_point(obj: ArticulatedObject) -> np.ndarray:
@@ -51,6 +57,7 @@ def run_force_profile(backend_name: str, obj: ArticulatedObject, steps: int = 20
     config = config or SimConfig()
     magnitude = profile_force(obj, steps, config)
     local = handle_point(obj)[None]
+    axes, revolute = joint_axes([obj])
     q = np.empty(steps + 1)
     with make_backend(backend_name, config) as backend:
         backend.build([obj], CONSISTENCY_POSE)
@@ -60,7 +67,7 @@ def run_force_profile(backend_name: str, obj: ArticulatedObject, steps: int = 20
             poses = backend.link_poses()
             points = transform_points(poses, local)
             sign = 1.0 if t < steps // 2 else -1.0
-            backend.apply_force(sign * magnitude * opening_directions(obj, poses, points), points)
+            backend.apply_force(sign * magnitude * opening_directions(axes, revolute, poses, points), points)
             backend.step()
             q[t + 1] = backend.joint_positions()[0]
     return q

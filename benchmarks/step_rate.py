@@ -1,0 +1,133 @@
+"""Step rate of flexbench's step path against each backend's bare simulator loop, same model, same run.
+
+    .venv/bin/python benchmarks/step_rate.py [--instances 1,64] [--steps 1000] [--rounds 3]
+
+Per installed backend and instance count N: control steps/s of apply_force + step + the three reads through
+flexbench, and of the backend package's `bare_step_rate` (the simulator's own API, no flexbench code) on the
+same objects, poses and force. Ratio = flexbench time per step / bare time per step (target <= 1.25).
+The two loops alternate for `--rounds` rounds and the best round of each counts, which discounts load from
+other processes on a shared machine. Exit code 0 when every ratio is within the target, 1 otherwise, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+
+import numpy as np
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from flexbench.backends import Backend, BackendError, available_backends, load_backend, make_backend
+from flexbench.backends.consistency import joint_axes, opening_directions
+from flexbench.geometry import transform_points
+from flexbench.objects.mesh import ObjectError
+from flexbench.objects.model import ArticulatedObject
+from flexbench.objects.splits import DEFAULT_MANIFEST, SplitError, load_split_objects
+
+TARGET_RATIO = 1.25
+FORCE_N = 2.0
+SPACING_M = 3.0
+WARMUP_STEPS = 10
+
+
+def scene(objects: list[ArticulatedObject], n: int, seed: int = 0) -> tuple[list[ArticulatedObject], np.ndarray]:
+    """N instances cycling through `objects` on a 3 m grid with random yaws."""
+    side = int(np.ceil(np.sqrt(n)))
+    yaw = np.random.default_rng(seed).uniform(-np.pi, np.pi, n)
+    poses = np.array([[SPACING_M * (i % side), SPACING_M * (i // side), 0.0, yaw[i]] for i in range(n)])
+    return [objects[i % len(objects)] for i in range(n)], poses
+
+
+def flexbench_rate(backend: Backend, instances: list[ArticulatedObject], n_steps: int) -> float:
+    """Control steps/s of apply_force + step + reads. The force (FORCE_N along the opening direction at the first
+    handle point, which presses every joint against its upper limit, as in the bare loops) is computed from the
+    current link poses by the core, outside the timing."""
+    local = np.array([obj.handle_points[0] for obj in instances])
+    axes, revolute = joint_axes(instances)
+    elapsed = 0.0
+    for step in range(WARMUP_STEPS + n_steps):
+        poses = backend.link_poses()
+        points = transform_points(poses, local)
+        forces = FORCE_N * opening_directions(axes, revolute, poses, points)
+        start = time.perf_counter()
+        backend.apply_force(forces, points)
+        backend.step()
+        backend.joint_positions(), backend.joint_velocities(), backend.link_poses()
+        if step >= WARMUP_STEPS:
+            elapsed += time.perf_counter() - start
+    return n_steps / elapsed
+
+
+def initial_forces(backend: Backend, instances: list[ArticulatedObject]) -> np.ndarray:
+    """FORCE_N along each instance's opening direction at its first handle point, at the start pose: the
+    world force the bare loops hold at that (world-fixed) point, which presses every joint to its upper limit."""
+    poses = backend.link_poses()
+    points = transform_points(poses, np.array([obj.handle_points[0] for obj in instances]))
+    return FORCE_N * opening_directions(*joint_axes(instances), poses, points)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--manifest", default=str(DEFAULT_MANIFEST), help="split manifest (path or bundled name)")
+    parser.add_argument("--split", default="test", help="split whose objects fill the scenes")
+    parser.add_argument("--instances", default="1,64", help="comma-separated instance counts")
+    parser.add_argument("--steps", type=int, default=1000, help="timed control steps per loop and round at N=1 "
+                        "(divided by sqrt(N) for larger scenes)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each loop counts")
+    args = parser.parse_args()
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    try:
+        counts = [int(c) for c in args.instances.split(",") if c]
+        if not counts or min(counts) < 1 or args.steps < 1 or args.rounds < 1:
+            raise ValueError
+    except ValueError:
+        console.print("[red]--instances must be positive integers, --steps and --rounds >= 1")
+        return 2
+    try:
+        objects = load_split_objects(args.manifest, args.split)
+    except (SplitError, ObjectError) as exc:
+        console.print(f"[red]{exc}")
+        return 2
+    backends = []
+    for name in available_backends():
+        try:
+            load_backend(name)
+            backends.append(name)
+        except BackendError as exc:
+            Console(stderr=True).print(f"[yellow]skipping {name}: {exc}")
+
+    table = Table(title="Control steps/s: flexbench step path vs the bare simulator loop (same model, same run)")
+    for column in ("backend", "N", "flexbench steps/s", "bare steps/s", "instance-steps/s", "ratio"):
+        table.add_column(column, justify="left" if column == "backend" else "right")
+    worst = 0.0
+    with Progress(console=Console(stderr=True), transient=True) as progress:
+        task = progress.add_task("step rate", total=len(backends) * len(counts) * args.rounds)
+        for name in backends:
+            bare_step_rate = importlib.import_module(load_backend(name).__module__.split(".")[0]).bare_step_rate
+            for n in counts:
+                instances, poses = scene(objects, n)
+                n_steps = max(20, int(args.steps / np.sqrt(n)))
+                flex, bare = 0.0, 0.0
+                with make_backend(name) as backend:
+                    backend.build(instances, poses)
+                    forces = initial_forces(backend, instances)
+                    for _ in range(args.rounds):
+                        backend.set_joint_state(np.arange(n), np.array([obj.joint_range[0] for obj in instances]))
+                        flex = max(flex, flexbench_rate(backend, instances, n_steps))
+                        bare = max(bare, bare_step_rate(instances, poses, n_steps, forces))
+                        progress.advance(task)
+                ratio = bare / flex
+                worst = max(worst, ratio)
+                table.add_row(name, str(n), f"{flex:,.0f}", f"{bare:,.0f}", f"{flex * n:,.0f}", f"{ratio:.2f}")
+    console.print(table)
+    ok = worst <= TARGET_RATIO
+    console.print(f"worst ratio {worst:.2f} (target <= {TARGET_RATIO}): " + ("[green]ok" if ok else "[red]above target"))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
