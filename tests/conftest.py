@@ -1,4 +1,4 @@
-"""Shared fixtures: the real PartNet-Mobility samples and a writer of a minimal valid object folder."""
+"""Shared fixtures: a writer of a minimal valid PartNet-Mobility object folder."""
 
 from __future__ import annotations
 
@@ -6,8 +6,6 @@ import json
 from pathlib import Path
 
 import pytest
-
-SAMPLES = Path("/work/shared/partnet-mobility-samples")
 
 # A cabinet body with one drawer, in PartNet's habits: Y-up meshes under the root rotation, drawer along +z.
 MINIMAL_URDF = """<?xml version="1.0" ?>

@@ -109,11 +109,10 @@ def test_mesh_parts_are_in_the_link_frame(oven_unscaled) -> None:
 def test_oven_flat_meshes_get_a_slab(oven_unscaled) -> None:
     flat = [p for link in oven_unscaled.links.values() for p in link.collisions if p.coplanar]
     assert flat
-    for part in flat:
-        thickness = np.linalg.svd(part.hull_vertices - part.hull_vertices.mean(axis=0), compute_uv=False)
+    for part in flat:  # the hull's thinnest principal direction spans the 2 mm slab
         centred = part.hull_vertices - part.hull_vertices.mean(axis=0)
-        _, _, basis = np.linalg.svd(centred)
-        assert np.ptp(centred @ basis[-1]) == pytest.approx(0.002, abs=2e-4), thickness
+        thinnest = np.linalg.svd(centred)[2][-1]
+        assert np.ptp(centred @ thinnest) == pytest.approx(0.002, abs=2e-4), part.path
 
 
 def test_oven_door_handle_points_open_the_door() -> None:

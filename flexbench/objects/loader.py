@@ -79,11 +79,7 @@ def load_object(
         raise ObjectError(folder, f"joint_type {joint_type!r}: expected 'prismatic' or 'revolute'")
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise ObjectError(folder, f"scale {scale!r}: expected a positive number")
-    urdf_path = resolve_inside(folder, "mobility.urdf", folder / "mobility.urdf")
-    try:
-        robot, warnings = parse_urdf(urdf_path, folder / "mobility.urdf")
-    except MeshError as e:  # file-level problems of the URDF itself are never skippable
-        raise ObjectError(e.path, e.problem, e.line) from None
+    robot, warnings = parse_urdf(_read_text(folder, "mobility.urdf"), folder / "mobility.urdf")
     category, anno_id = _read_meta(folder)
     labels = _read_semantics(folder, robot, warnings)
     paths, meshes = _read_meshes(folder, robot, warnings)
@@ -130,11 +126,20 @@ def handle_parts(obj: ArticulatedObject) -> list[tuple[str, MeshPart]]:
     ]
 
 
+def _read_text(folder: Path, name: str) -> str:
+    """A small text file of the folder (URDF, JSON, semantics); any problem is an ObjectError, never skipped."""
+    shown = folder / name
+    try:
+        return decode_text(read_capped(resolve_inside(folder, name, shown), TEXT_FILE_CAP, shown), shown)
+    except MeshError as e:
+        raise ObjectError(e.path, e.problem, e.line) from None
+
+
 def _read_json(folder: Path, name: str) -> object:
     shown = folder / name
-    data = read_capped(resolve_inside(folder, name, shown), TEXT_FILE_CAP, shown)
+    text = _read_text(folder, name)
     try:
-        return json.loads(decode_text(data, shown))
+        return json.loads(text)
     except json.JSONDecodeError as e:
         raise ObjectError(shown, f"not valid JSON ({e.msg} at column {e.colno})", e.lineno) from None
     except RecursionError:
@@ -143,10 +148,7 @@ def _read_json(folder: Path, name: str) -> object:
 
 def _read_meta(folder: Path) -> tuple[str, str]:
     shown = folder / "meta.json"
-    try:
-        meta = _read_json(folder, "meta.json")
-    except MeshError as e:
-        raise ObjectError(e.path, e.problem, e.line) from None
+    meta = _read_json(folder, "meta.json")
     if not isinstance(meta, dict):
         raise ObjectError(shown, f"expected a JSON object, got {type(meta).__name__}")
     category = meta.get("model_cat")
@@ -161,10 +163,7 @@ def _read_meta(folder: Path) -> tuple[str, str]:
 def _read_semantics(folder: Path, robot: UrdfRobot, warnings: list[str]) -> dict[str, str]:
     """Link -> semantic label from `link_k <kind> <label>` lines; kinds are checked against the joint types."""
     shown = folder / "semantics.txt"
-    try:
-        text = decode_text(read_capped(resolve_inside(folder, "semantics.txt", shown), TEXT_FILE_CAP, shown), shown)
-    except MeshError as e:
-        raise ObjectError(e.path, e.problem, e.line) from None
+    text = _read_text(folder, "semantics.txt")
     joint_of = {j.child: j for j in robot.joints}
     expected = {"prismatic": ("slider",), "revolute": ("hinge",), "continuous": ("hinge",), "fixed": ("static", "free", "heavy")}
     labels: dict[str, str] = {}
@@ -445,7 +444,7 @@ def _bbox(obj: ArticulatedObject) -> tuple[np.ndarray, np.ndarray]:
     return allv.min(axis=0), allv.max(axis=0)
 
 
-def _mesh_frame_link(obj: ArticulatedObject, robot: UrdfRobot) -> str | None:
+def _mesh_frame_link(robot: UrdfRobot) -> str | None:
     """The root's only child: PartNet's meshes and mobility_v2.json are written in its (Y-up) frame."""
     children = [j.child for j in robot.joints if j.parent == robot.root]
     return children[0] if len(children) == 1 else None
@@ -465,7 +464,7 @@ def _cross_check_bounding_box(obj: ArticulatedObject, robot: UrdfRobot) -> None:
     """Warn when bounding_box.json (mesh frame, unscaled) disagrees with the meshes by over 5 % of the size."""
     shown = obj.folder / "bounding_box.json"
     box = _optional_json(obj, "bounding_box.json")
-    frame = _mesh_frame_link(obj, robot)
+    frame = _mesh_frame_link(robot)
     if box is None or frame is None:
         return
     try:
@@ -487,7 +486,7 @@ def _cross_check_mobility(obj: ArticulatedObject, robot: UrdfRobot) -> None:
     """Warn where mobility_v2.json disagrees with the URDF on a joint's kind, range or axis direction."""
     shown = obj.folder / "mobility_v2.json"
     entries = _optional_json(obj, "mobility_v2.json")
-    frame = _mesh_frame_link(obj, robot)
+    frame = _mesh_frame_link(robot)
     if entries is None or frame is None:
         return
     if not isinstance(entries, list):

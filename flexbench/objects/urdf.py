@@ -13,7 +13,7 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from defusedxml.ElementTree import DefusedXMLParser
 
-from flexbench.objects.mesh import TEXT_FILE_CAP, ObjectError, decode_text, parse_number, read_capped
+from flexbench.objects.mesh import ObjectError, parse_number
 
 JOINT_TYPES = ("fixed", "prismatic", "revolute", "continuous")
 
@@ -74,10 +74,10 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 class _Reader:
     """Parses one URDF file; every error names the file, the line and the attribute."""
 
-    def __init__(self, path: Path, shown: Path):
+    def __init__(self, text: str, shown: Path):
         self.shown = shown
         self.lines: dict[int, int] = {}
-        self.root = self._parse(decode_text(read_capped(path, TEXT_FILE_CAP, shown), shown))
+        self.root = self._parse(text)
 
     def _parse(self, text: str) -> ET.Element:
         lines = self.lines
@@ -201,11 +201,10 @@ class _Reader:
         )
 
 
-def parse_urdf(path: Path, shown: Path) -> tuple[UrdfRobot, list[str]]:
-    """Parse and check a URDF: unique names, every joint's links exist, one parent per link, one root, no cycle.
-
-    Returns the robot and warnings (skipped non-mesh geometry)."""
-    reader = _Reader(path, shown)
+def parse_urdf(text: str, shown: Path) -> tuple[UrdfRobot, list[str]]:
+    """Parse and check URDF text (from file `shown`): unique names, every joint's links exist, one parent per
+    link, one root, no cycle. Returns the robot and warnings (skipped non-mesh geometry)."""
+    reader = _Reader(text, shown)
     root = reader.root
     if root.tag != "robot":
         raise reader.fail(root, f"root element is <{root.tag}>; expected <robot>")
