@@ -1,0 +1,291 @@
+"""Bounded, validated reading of MCAP files: an indexed reader (summary first, then only the records asked for)
+and a tolerant straight-through scan for recovery.
+
+Every length read from the file is checked against the file's size before anything is read or allocated, and a
+chunk's claimed uncompressed size against `MAX_CHUNK_BYTES` before it is decompressed, so a damaged or hostile
+file costs bounded memory. Problems raise `DatasetError` naming the file, the offset and what was wrong.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, TypeVar
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
+
+from flexbench.recording.errors import DatasetError
+from flexbench.recording.writer import MAGIC
+
+MAX_CHUNK_BYTES = 64 * 2**20
+_RECORD_HEAD = 9  # opcode (1) + length (8)
+_FOOTER_RECORD = _RECORD_HEAD + 20
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+
+R = TypeVar("R")
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    channel_id: int
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+def parse_record(path: Path, cls: type[R], body: bytes, offset: int) -> R:
+    """Parse one record body with mcap's record classes; malformed content becomes a DatasetError."""
+    try:
+        return cls.read(ReadDataStream(io.BytesIO(body)))
+    except (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError) as exc:
+        raise DatasetError(f"{path}: malformed {cls.__name__} record at byte {offset}: {exc or type(exc).__name__}")
+
+
+def chunk_payload(path: Path, chunk: Chunk, offset: int, max_bytes: int = MAX_CHUNK_BYTES) -> bytes:
+    """The chunk's uncompressed records, checked against its claimed size, the size cap and its CRC."""
+    size = chunk.uncompressed_size
+    if size > max_bytes:
+        raise DatasetError(
+            f"{path}: chunk at byte {offset} claims {size} bytes uncompressed, above the {max_bytes}-byte limit"
+        )
+    if chunk.compression == "zstd":
+        try:
+            data = zstandard.ZstdDecompressor().stream_reader(chunk.data).read(size + 1)
+        except zstandard.ZstdError as exc:
+            raise DatasetError(f"{path}: chunk at byte {offset} does not decompress: {exc}") from None
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise DatasetError(f"{path}: chunk at byte {offset} uses unsupported compression {chunk.compression!r}")
+    if len(data) != size:
+        raise DatasetError(f"{path}: chunk at byte {offset} holds {len(data)} bytes, its header says {size}")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise DatasetError(f"{path}: chunk at byte {offset} fails its CRC check (damaged data)")
+    return data
+
+
+def chunk_records(path: Path, data: bytes, offset: int) -> Iterator[tuple[int, bytes | RawMessage]]:
+    """(opcode, body or RawMessage) for each record inside an uncompressed chunk."""
+    pos, end = 0, len(data)
+    while pos < end:
+        if end - pos < _RECORD_HEAD:
+            raise DatasetError(f"{path}: chunk at byte {offset} ends inside a record header")
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        pos += _RECORD_HEAD
+        if length > end - pos:
+            raise DatasetError(f"{path}: chunk at byte {offset} has a record longer than the chunk")
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEAD.size:
+                raise DatasetError(f"{path}: chunk at byte {offset} has a message record of {length} bytes")
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, pos)
+            yield opcode, RawMessage(channel_id, sequence, log_time, publish_time,
+                                     data[pos + _MESSAGE_HEAD.size : pos + length])
+        else:
+            yield opcode, data[pos : pos + length]
+        pos += length
+
+
+@dataclass
+class Summary:
+    """The parts of an MCAP summary section flexbench uses."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    chunk_indexes: list[ChunkIndex] = field(default_factory=list)
+    metadata_indexes: list[MetadataIndex] = field(default_factory=list)
+    attachment_indexes: list[AttachmentIndex] = field(default_factory=list)
+    statistics: Statistics | None = None
+
+
+_SUMMARY_RECORDS: dict[int, tuple[type, Callable[[Summary, object], None]]] = {
+    Opcode.SCHEMA: (Schema, lambda s, r: s.schemas.__setitem__(r.id, r)),
+    Opcode.CHANNEL: (Channel, lambda s, r: s.channels.__setitem__(r.id, r)),
+    Opcode.CHUNK_INDEX: (ChunkIndex, lambda s, r: s.chunk_indexes.append(r)),
+    Opcode.METADATA_INDEX: (MetadataIndex, lambda s, r: s.metadata_indexes.append(r)),
+    Opcode.ATTACHMENT_INDEX: (AttachmentIndex, lambda s, r: s.attachment_indexes.append(r)),
+    Opcode.STATISTICS: (Statistics, lambda s, r: setattr(s, "statistics", r)),
+}
+
+UNFINISHED_HINT = "`flexbench dataset recover` rewrites what survived"
+
+
+class McapFile:
+    """An MCAP file opened for indexed reads: the summary at open, then only the records asked for.
+
+    `bytes_read` and `chunks_decompressed` count the I/O done, so callers (and tests) can check that random access
+    stays random."""
+
+    def __init__(self, path: str | Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> None:
+        self.path = Path(path)
+        self.max_chunk_bytes = max_chunk_bytes
+        self.bytes_read = 0
+        self.chunks_decompressed = 0
+        try:
+            self._file = open(self.path, "rb")
+        except OSError as exc:
+            raise DatasetError(f"{self.path}: cannot open: {exc.strerror or exc}") from None
+        self.size = self._file.seek(0, io.SEEK_END)
+        if self.size < len(MAGIC) or self._read(0, len(MAGIC)) != MAGIC:
+            self.close()
+            raise DatasetError(f"{self.path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        try:
+            self.header = parse_record(self.path, Header, self._read_record(len(MAGIC), Opcode.HEADER), len(MAGIC))
+            self.summary = self._read_summary()
+        except DatasetError:
+            self.close()
+            raise
+
+    def _read(self, offset: int, length: int) -> bytes:
+        self._file.seek(offset)
+        data = self._file.read(length)
+        self.bytes_read += len(data)
+        if len(data) != length:
+            raise DatasetError(f"{self.path}: truncated: {length} bytes expected at byte {offset}, file ends first")
+        return data
+
+    def _read_record(self, offset: int, opcode: int) -> bytes:
+        """The body of the record at `offset`, which must have `opcode`; its length is bounded by the file."""
+        if offset < len(MAGIC) or offset + _RECORD_HEAD > self.size:
+            raise DatasetError(f"{self.path}: record offset {offset} lies outside the file ({self.size} bytes)")
+        found, length = struct.unpack("<BQ", self._read(offset, _RECORD_HEAD))
+        if found != opcode:
+            raise DatasetError(
+                f"{self.path}: expected a {Opcode(opcode).name} record at byte {offset}, found opcode {found:#04x}"
+            )
+        if length > self.size - offset - _RECORD_HEAD:
+            raise DatasetError(f"{self.path}: record at byte {offset} claims {length} bytes, past the end of the file")
+        return self._read(offset + _RECORD_HEAD, length)
+
+    def _read_summary(self) -> Summary:
+        if self.size < 2 * len(MAGIC) + _FOOTER_RECORD or self._read(self.size - len(MAGIC), len(MAGIC)) != MAGIC:
+            raise DatasetError(f"{self.path}: truncated or unfinished MCAP file (no footer); {UNFINISHED_HINT}")
+        footer_offset = self.size - len(MAGIC) - _FOOTER_RECORD
+        footer = parse_record(self.path, Footer, self._read_record(footer_offset, Opcode.FOOTER), footer_offset)
+        summary = Summary()
+        if footer.summary_start == 0:
+            raise DatasetError(f"{self.path}: the MCAP file has no summary section (no index); {UNFINISHED_HINT}")
+        if not len(MAGIC) < footer.summary_start <= footer_offset:
+            raise DatasetError(f"{self.path}: footer points to a summary at byte {footer.summary_start}, outside the file")
+        data = self._read(footer.summary_start, footer_offset - footer.summary_start)
+        pos = 0
+        while pos < len(data):
+            if len(data) - pos < _RECORD_HEAD:
+                raise DatasetError(f"{self.path}: summary section ends inside a record header")
+            opcode, length = struct.unpack_from("<BQ", data, pos)
+            body = data[pos + _RECORD_HEAD : pos + _RECORD_HEAD + length]
+            if len(body) != length:
+                raise DatasetError(f"{self.path}: summary record at byte {footer.summary_start + pos} is truncated")
+            if opcode in _SUMMARY_RECORDS:
+                cls, store = _SUMMARY_RECORDS[opcode]
+                store(summary, parse_record(self.path, cls, body, footer.summary_start + pos))
+            pos += _RECORD_HEAD + length
+        return summary
+
+    def metadata(self, index: MetadataIndex) -> Metadata:
+        return parse_record(self.path, Metadata, self._read_record(index.offset, Opcode.METADATA), index.offset)
+
+    def attachment(self, index: AttachmentIndex) -> Attachment:
+        return parse_record(self.path, Attachment, self._read_record(index.offset, Opcode.ATTACHMENT), index.offset)
+
+    def chunk_messages(self, index: ChunkIndex) -> list[RawMessage]:
+        """Every message in one chunk, decompressed within the size cap."""
+        offset = index.chunk_start_offset
+        if index.uncompressed_size > self.max_chunk_bytes:
+            raise DatasetError(
+                f"{self.path}: chunk at byte {offset} claims {index.uncompressed_size} bytes uncompressed, above "
+                f"the {self.max_chunk_bytes}-byte limit"
+            )
+        chunk = parse_record(self.path, Chunk, self._read_record(offset, Opcode.CHUNK), offset)
+        self.chunks_decompressed += 1
+        data = chunk_payload(self.path, chunk, offset, self.max_chunk_bytes)
+        return [r for op, r in chunk_records(self.path, data, offset) if op == Opcode.MESSAGE]
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> McapFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class Damage:
+    """A record skipped by `scan` (framing intact, content bad), or the point where the scan had to stop."""
+
+    offset: int
+    reason: str
+    fatal: bool
+
+
+ScanItem = Schema | Channel | Metadata | Attachment | list[RawMessage] | Damage
+
+
+def scan(path: str | Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> Iterator[tuple[int, ScanItem]]:
+    """Read a possibly truncated or damaged MCAP file front to back: (offset, item) for every intact schema,
+    channel, metadata and attachment record and every chunk (as its messages), in file order, until the data end.
+
+    A record whose framing is intact but whose content is bad (CRC, decompression, parse) is reported as a
+    `Damage` and skipped; the scan stops with a fatal `Damage` where the framing is lost (a length past the end
+    of the file). Memory is bounded by one record."""
+    path = Path(path)
+    try:
+        file = open(path, "rb")
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    with file:
+        size = file.seek(0, io.SEEK_END)
+        file.seek(0)
+        if file.read(len(MAGIC)) != MAGIC:
+            raise DatasetError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        simple = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata,
+                  Opcode.ATTACHMENT: Attachment}
+        pos = len(MAGIC)
+        while pos < size:
+            head = file.read(_RECORD_HEAD)
+            if len(head) < _RECORD_HEAD:
+                yield pos, Damage(pos, "the file ends inside a record header (truncated)", True)
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if length > size - pos - _RECORD_HEAD:
+                yield pos, Damage(pos, f"a record of {length} bytes runs past the end of the file (truncated)", True)
+                return
+            if opcode == Opcode.DATA_END:
+                return
+            body = file.read(length)
+            try:
+                if opcode in simple:
+                    yield pos, parse_record(path, simple[opcode], body, pos)
+                elif opcode == Opcode.CHUNK:
+                    payload = chunk_payload(path, parse_record(path, Chunk, body, pos), pos, max_chunk_bytes)
+                    messages = []
+                    for op, record in chunk_records(path, payload, pos):
+                        if op == Opcode.MESSAGE:
+                            messages.append(record)
+                        elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+                            yield pos, parse_record(path, simple[op], record, pos)
+                    yield pos, messages
+            except DatasetError as exc:
+                yield pos, Damage(pos, str(exc).removeprefix(f"{path}: "), False)
+            pos += _RECORD_HEAD + length

@@ -1,0 +1,272 @@
+"""McapRecorder: batched episodes of the force-space env into one crash-safe MCAP file.
+
+Steps are buffered per instance in preallocated float64 arrays (capacity doubles when full; no per-step Python
+objects); `end_episode` encodes the whole episode at once and writes it as zstd chunk(s) followed by its Metadata
+record, then flushes, so a process killed at any point loses only episodes that had not ended.
+
+File layout (all documented choices):
+- `/flexbench/step`, `flexbench.Step` v1 (see `flexbench.recording.schema`): one message per step.
+- `/tf` (`foxglove.FrameTransforms`) and `/flexbench/force` (`foxglove.SceneUpdate` arrow) every `viewer_every`-th
+  step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`.
+- log_time (ns) = the episode's offset + (t - t of its first step) in simulated ns (never before the offset). Episodes are written one
+  after another on a single file clock: each starts `EPISODE_GAP_NS` after the previous one's last message, so
+  times are monotonic within a file and episodes never overlap. publish_time = the env's own t in ns.
+- Metadata `flexbench.run` once (versions, git commit, viewer_every, the caller's run_meta: strings as they are,
+  anything else as JSON), then one `flexbench.episode` per episode (EpisodeMeta fields, instance, success, chi,
+  length, start_time_ns, end_time_ns): a surviving episode record means the episode's chunks were written before
+  it. Attachments (resolved config, URDFs) follow the run record.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+from dataclasses import dataclass, fields
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexbench import __version__
+from flexbench.recording.schema import (
+    BUFFER_COLUMNS,
+    BUFFER_WIDTH,
+    EPISODE_METADATA,
+    RUN_METADATA,
+    SCHEMA_VERSION_KEY,
+    STEP_SCHEMA_NAME,
+    STEP_SCHEMA_VERSION,
+    STEP_SIZE,
+    STEP_TOPIC,
+    encode_steps,
+    step_file_descriptor_set,
+)
+from flexbench.recording.viewer import FORCE_TOPIC, TF_TOPIC, viewer_messages, viewer_schemas
+from flexbench.recording.wire import ByteRows
+from flexbench.recording.writer import McapWriter, MessageBlock
+
+EPISODE_GAP_NS = 1_000_000_000
+CHUNK_TARGET_BYTES = 4 * 2**20
+_INITIAL_CAPACITY = 256
+_DEPENDENCIES = ("numpy", "mcap", "foxglove-schemas-protobuf", "protobuf", "zstandard", "torch", "gymnasium")
+_MEDIA_TYPES = {".urdf": "application/xml", ".xml": "application/xml", ".json": "application/json",
+                ".yaml": "application/yaml", ".yml": "application/yaml", ".txt": "text/plain"}
+
+
+@dataclass(frozen=True)
+class EpisodeMeta:
+    """What identifies an episode: written to its Metadata record and returned by the reader."""
+
+    index: int
+    seed: int
+    backend: str
+    sim_version: str
+    object_id: str
+    category: str
+    joint_type: str
+
+
+def git_commit() -> str:
+    """The commit of the flexbench checkout, 'unknown' outside a git work tree (with '+dirty' for local edits)."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    if commit.returncode != 0:
+        return "unknown"
+    return commit.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def run_metadata(run_meta: dict[str, Any], viewer_every: int) -> dict[str, str]:
+    """The `flexbench.run` record: versions and commit, then the caller's fields (non-strings as JSON)."""
+    out = {"flexbench_version": __version__, "python_version": platform.python_version(), "git_commit": git_commit(),
+           "step_schema": f"{STEP_SCHEMA_NAME} v{STEP_SCHEMA_VERSION}", "viewer_every": str(viewer_every)}
+    for name in _DEPENDENCIES:
+        try:
+            out[f"{name}_version"] = version(name)
+        except PackageNotFoundError:
+            out[f"{name}_version"] = "not installed"
+    for key, value in run_meta.items():
+        out[str(key)] = value if isinstance(value, str) else json.dumps(value, sort_keys=True, default=str)
+    return out
+
+
+@dataclass
+class _Open:
+    meta: EpisodeMeta
+    first_t: float | None = None
+
+
+class McapRecorder:
+    """Record batched force-space episodes to `path` (see the module docstring for the file layout).
+
+    Call `log_step` once per control step with every instance's row; rows whose instance has no open episode are
+    ignored. `end_episode` writes and flushes the episode. Use as a context manager or call `close()` in a finally.
+    """
+
+    def __init__(self, path: str | Path, run_meta: dict, attachments: dict[str, bytes] | None = None,
+                 viewer_every: int = 1) -> None:
+        if viewer_every < 0:
+            raise ValueError(f"viewer_every must be >= 0 (0: no viewer topics), got {viewer_every}")
+        self.path = Path(path)
+        self.viewer_every = viewer_every
+        self._file = open(self.path, "wb")
+        self._writer = McapWriter(self._file)
+        step_schema = self._writer.add_schema(STEP_SCHEMA_NAME, "protobuf", step_file_descriptor_set())
+        self._step_channel = self._writer.add_channel(STEP_TOPIC, "protobuf", step_schema,
+                                                      {SCHEMA_VERSION_KEY: STEP_SCHEMA_VERSION})
+        self._viewer_channels: dict[str, int] = {}
+        if viewer_every:
+            for topic, (name, data) in viewer_schemas().items():
+                schema_id = self._writer.add_schema(name, "protobuf", data)
+                self._viewer_channels[topic] = self._writer.add_channel(topic, "protobuf", schema_id)
+        self._writer.add_metadata(RUN_METADATA, run_metadata(run_meta, viewer_every))
+        for name, data in (attachments or {}).items():
+            self._writer.add_attachment(name, _MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream"),
+                                        bytes(data))
+        self._writer.flush()
+        self._open: dict[int, _Open] = {}
+        self._buffer = np.zeros((0, _INITIAL_CAPACITY, BUFFER_WIDTH))
+        self._length = np.zeros(0, dtype=np.int64)
+        self._rows = np.zeros((0, BUFFER_WIDTH))
+        self._open_ids = np.zeros(0, dtype=np.int64)
+        self._longest = 0  # upper bound on the length of any open episode
+        self._next_start_ns = 0
+        self._closed = False
+        self.episodes_written = 0
+
+    # ---- episodes ------------------------------------------------------------------------------------------
+    def begin_episode(self, instance: int, meta: EpisodeMeta) -> None:
+        """Open an episode on row `instance`; an episode still open there is discarded (it never ended)."""
+        if self._closed:
+            raise ValueError(f"{self.path}: recorder is closed")
+        if instance < 0:
+            raise ValueError(f"instance must be >= 0, got {instance}")
+        if not 0 <= meta.index < 2**32:
+            raise ValueError(f"EpisodeMeta.index must be in [0, 2**32), got {meta.index}")
+        self._grow_instances(instance + 1)
+        self._open[instance] = _Open(meta)
+        self._length[instance] = 0
+        self._open_ids = np.array(sorted(self._open), dtype=np.int64)
+
+    def log_step(self, t: float, state: np.ndarray, force: np.ndarray, point: np.ndarray, reward: np.ndarray,
+                 q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray, success: np.ndarray,
+                 active: np.ndarray) -> None:
+        """Append one control step for every instance with an open episode (arrays have a leading instance axis)."""
+        if not self._open:
+            return
+        n = len(state)
+        shapes = (state.shape, force.shape, point.shape, reward.shape, q.shape, qd.shape, link_pose.shape,
+                  success.shape, active.shape)
+        if shapes != ((n, 6), (n, 3), (n, 3), (n,), (n,), (n,), (n, 7), (n,), (n,)):
+            raise ValueError(f"log_step expects state (N,6), force (N,3), point (N,3), reward/q/qd/success/active "
+                             f"(N,), link_pose (N,7); got {shapes}")
+        if self._open_ids[-1] >= n:
+            raise ValueError(f"episode open on instance {int(self._open_ids[-1])} but log_step got {n} rows")
+        if len(self._rows) != n:
+            self._rows = np.zeros((n, BUFFER_WIDTH))
+        if self._longest >= self._buffer.shape[1]:
+            self._grow_capacity()
+        rows, c = self._rows, BUFFER_COLUMNS
+        rows[:, c["t"]] = t
+        rows[:, c["state"]] = state
+        rows[:, c["force"]] = force
+        rows[:, c["point"]] = point
+        rows[:, c["reward"].start] = reward
+        rows[:, c["q"].start] = q
+        rows[:, c["qd"].start] = qd
+        rows[:, c["link_pose"]] = link_pose
+        rows[:, c["success"].start] = success
+        rows[:, c["active"].start] = active
+        ids = self._open_ids
+        at = self._length[ids]
+        self._buffer[ids, at] = rows[ids]
+        self._length[ids] = at + 1
+        self._longest += 1
+
+    def end_episode(self, instance: int, success: bool, chi: float) -> None:
+        """Write the episode open on `instance` (its steps, viewer messages, Metadata record) and flush."""
+        episode = self._open.pop(instance, None)
+        if episode is None:
+            raise ValueError(f"no episode is open on instance {instance}")
+        self._open_ids = np.array(sorted(self._open), dtype=np.int64)
+        steps = self._buffer[instance, : self._length[instance]]
+        meta = episode.meta
+        start_ns = self._next_start_ns
+        if len(steps):
+            t = steps[:, BUFFER_COLUMNS["t"].start]
+            log_ns = (start_ns + np.round(np.maximum(t - t[0], 0.0) * 1e9)).astype(np.uint64)
+            publish_ns = np.round(t * 1e9).astype(np.int64).clip(0).astype(np.uint64)
+            per_chunk = max(1, CHUNK_TARGET_BYTES // (STEP_SIZE * 3))
+            for lo in range(0, len(steps), per_chunk):
+                hi = min(lo + per_chunk, len(steps))
+                self._writer.add_chunk(self._blocks(steps[lo:hi], log_ns[lo:hi], publish_ns[lo:hi], lo, meta, instance))
+            end_ns = int(log_ns.max())
+        else:
+            end_ns = start_ns
+        self._next_start_ns = end_ns + EPISODE_GAP_NS
+        record = {f.name: str(getattr(meta, f.name)) for f in fields(meta)}
+        record.update(instance=str(instance), success=str(bool(success)).lower(), chi=repr(float(chi)),
+                      length=str(len(steps)), start_time_ns=str(start_ns), end_time_ns=str(end_ns))
+        self._writer.add_metadata(EPISODE_METADATA, record)
+        self._writer.flush()
+        self.episodes_written += 1
+        if not self._open:
+            self._longest = 0
+
+    def _blocks(self, steps: np.ndarray, log_ns: np.ndarray, publish_ns: np.ndarray, first: int, meta: EpisodeMeta,
+                instance: int) -> list[MessageBlock]:
+        """The message blocks of steps [first, first + len(steps)) of one episode."""
+        step_index = np.arange(first, first + len(steps))
+        data = ByteRows(len(steps)).block(encode_steps(steps, meta.index, instance, first))
+        blocks = [MessageBlock.encode(self._step_channel, log_ns, publish_ns, data, step_index)]
+        if self.viewer_every:
+            keep = step_index % self.viewer_every == 0
+            log, pub, seq = log_ns[keep], publish_ns[keep], step_index[keep]
+            shown, c = steps[keep], BUFFER_COLUMNS
+            tf, arrows = viewer_messages(log, shown[:, c["link_pose"]], shown[:, c["force"]], shown[:, c["point"]])
+            blocks.append(MessageBlock.encode(self._viewer_channels[TF_TOPIC], log, pub, tf, seq))
+            blocks.append(MessageBlock.encode(self._viewer_channels[FORCE_TOPIC], log, pub, arrows, seq))
+        return blocks
+
+    # ---- buffers -------------------------------------------------------------------------------------------
+    def _grow_instances(self, n: int) -> None:
+        if n <= len(self._buffer):
+            return
+        size = max(n, 2 * len(self._buffer))
+        buffer = np.zeros((size, self._buffer.shape[1], BUFFER_WIDTH))
+        buffer[: len(self._buffer)] = self._buffer
+        length = np.zeros(size, dtype=np.int64)
+        length[: len(self._length)] = self._length
+        self._buffer, self._length = buffer, length
+
+    def _grow_capacity(self) -> None:
+        self._longest = int(self._length[self._open_ids].max()) if self._open else 0
+        if self._longest < self._buffer.shape[1]:
+            return
+        buffer = np.zeros((len(self._buffer), 2 * self._buffer.shape[1], BUFFER_WIDTH))
+        buffer[:, : self._buffer.shape[1]] = self._buffer
+        self._buffer = buffer
+
+    # ---- file ----------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Finish the file (summary and index); episodes still open are discarded. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._open.clear()
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,100 @@
+"""Viewer topics Foxglove understands by schema name, encoded a whole episode at a time.
+
+- `/tf`, `foxglove.FrameTransforms`: the target link frame `target_link` in `world` (from link_pose).
+- `/flexbench/force`, `foxglove.SceneUpdate`: one arrow entity `force` in `world`, its tail at the application
+  point, pointing along the applied force, `ARROW_M_PER_N` metres long per newton.
+Both carry the message's log time as their timestamp. The recorder writes them every `viewer_every`-th step.
+Only the timestamp varies in length, so each message is a short variable head plus a `FixedFields` tail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from flexbench.recording.wire import ByteRows, FixedFields, pb_message, pb_timestamp
+
+TF_TOPIC = "/tf"
+FORCE_TOPIC = "/flexbench/force"
+WORLD_FRAME = "world"
+LINK_FRAME = "target_link"
+ARROW_M_PER_N = 0.05
+ARROW_SHAFT_DIAMETER = 0.006
+ARROW_HEAD_DIAMETER = 0.015
+ARROW_RGBA = (0.9, 0.1, 0.1, 1.0)
+
+
+def viewer_schemas() -> dict[str, tuple[str, bytes]]:
+    """Topic -> (schema name, FileDescriptorSet bytes) for the viewer channels."""
+    return {
+        TF_TOPIC: (FrameTransforms.DESCRIPTOR.full_name, build_file_descriptor_set(FrameTransforms).SerializeToString()),
+        FORCE_TOPIC: (SceneUpdate.DESCRIPTOR.full_name, build_file_descriptor_set(SceneUpdate).SerializeToString()),
+    }
+
+
+def _vector3() -> FixedFields:
+    return FixedFields().doubles(1, "x").doubles(2, "y").doubles(3, "z")
+
+
+def _quaternion() -> FixedFields:
+    return FixedFields().doubles(1, "x").doubles(2, "y").doubles(3, "z").doubles(4, "w")
+
+
+def _transform_tail() -> FixedFields:
+    """foxglove.FrameTransform after its timestamp: frame ids, translation, rotation."""
+    tail = FixedFields().string(2, WORLD_FRAME).string(3, LINK_FRAME)
+    return tail.message(4, _vector3(), "t.").message(5, _quaternion(), "r.")
+
+
+def _arrow_entity_tail() -> FixedFields:
+    """foxglove.SceneEntity after its timestamp: frame id, id and one ArrowPrimitive."""
+    pose = FixedFields().message(1, _vector3(), "p.").message(2, _quaternion(), "r.")
+    color = FixedFields()
+    for number, value in zip(range(1, 5), ARROW_RGBA):
+        color.doubles(number, "rgba"[number - 1])
+    arrow = FixedFields().message(1, pose, "pose.")
+    arrow.doubles(2, "shaft_length").doubles(3, "shaft_diameter").doubles(4, "head_length").doubles(5, "head_diameter")
+    arrow.message(6, color, "color.")
+    return FixedFields().string(2, WORLD_FRAME).string(3, "force").message(7, arrow, "arrow.")
+
+
+_TRANSFORM_TAIL = _transform_tail()
+_ENTITY_TAIL = _arrow_entity_tail()
+
+
+def _stamped(field: int, stamp: ByteRows, tail: np.ndarray) -> ByteRows:
+    """A message holding one sub-message `field` = {timestamp (field 1), then the fixed tail bytes}."""
+    inner = pb_message(ByteRows(stamp.n), 1, stamp).block(tail)
+    return pb_message(ByteRows(stamp.n), field, inner)
+
+
+def _x_to(direction: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) rotating +x onto each unit direction (T, 3); identity for zero rows."""
+    q = np.stack([1.0 + direction[:, 0], np.zeros(len(direction)), -direction[:, 2], direction[:, 1]], axis=1)
+    q[q[:, 0] < 1e-9] = (0.0, 0.0, 0.0, 1.0)  # opposite to +x: half turn about z
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def viewer_messages(log_ns: np.ndarray, link_pose: np.ndarray, force: np.ndarray,
+                    point: np.ndarray) -> tuple[ByteRows, ByteRows]:
+    """(`/tf` FrameTransforms, `/flexbench/force` SceneUpdate) messages, one per row, stamped with log_ns.
+
+    The transform is world -> target_link at link_pose (T, 7) = x, y, z, qw, qx, qy, qz; the arrow starts at
+    `point` and points along `force`, ARROW_M_PER_N m per N."""
+    n = len(log_ns)
+    stamp = pb_timestamp(log_ns)
+    values = {f"t.{k}": link_pose[:, i] for i, k in enumerate("xyz")}
+    values.update({f"r.{k}": link_pose[:, i] for i, k in zip((4, 5, 6, 3), "xyzw")})
+    transforms = _stamped(1, stamp, _TRANSFORM_TAIL.encode(n, values))
+    magnitude = np.linalg.norm(force, axis=1)
+    direction = np.divide(force, magnitude[:, None], out=np.zeros_like(force), where=magnitude[:, None] > 0)
+    q = _x_to(direction)
+    length = magnitude * ARROW_M_PER_N
+    values = {f"arrow.pose.p.{k}": point[:, i] for i, k in enumerate("xyz")}
+    values.update({f"arrow.pose.r.{k}": q[:, i] for i, k in zip((1, 2, 3, 0), "xyzw")})
+    values.update({f"arrow.color.{k}": v for k, v in zip("rgba", ARROW_RGBA)})
+    values.update({"arrow.shaft_length": 0.8 * length, "arrow.head_length": 0.2 * length})
+    values.update({"arrow.shaft_diameter": ARROW_SHAFT_DIAMETER, "arrow.head_diameter": ARROW_HEAD_DIAMETER})
+    return transforms, _stamped(2, stamp, _ENTITY_TAIL.encode(n, values))

@@ -1,0 +1,196 @@
+"""A small MCAP writer for whole-episode chunks: messages arrive as pre-encoded blocks, not one call each.
+
+The `mcap` package's Writer costs a few microseconds of Python per `add_message`, more than a simulator step's
+budget for recording allows. This writer takes a block of T message records (built by `flexbench.recording.wire`)
+per channel and writes them as one zstd chunk with its message indexes. The records and the summary follow the
+MCAP specification (https://mcap.dev/spec) and are written with `mcap.records`; the `mcap` readers and Foxglove
+read the files. Schemas, channels, metadata and attachments go straight to the data section outside chunks, so a
+streaming reader sees them before any chunk that uses them. `flush()` pushes everything written so far to the OS.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass
+from typing import BinaryIO, Sequence
+
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+from flexbench import __version__
+from flexbench.recording.wire import ByteRows, mcap_message_index, mcap_message_records
+
+MAGIC = b"\x89MCAP0\r\n"
+PROFILE = "flexbench"
+LIBRARY = f"flexbench {__version__}"
+
+
+@dataclass
+class MessageBlock:
+    """T MCAP Message records of one channel, back to back, with their log times and record sizes."""
+
+    channel_id: int
+    log_time: np.ndarray  # (T,) uint64 ns
+    records: bytes
+    record_lengths: np.ndarray  # (T,) bytes of each record
+
+    @staticmethod
+    def encode(
+        channel_id: int, log_time: np.ndarray, publish_time: np.ndarray, data: ByteRows, sequence: np.ndarray
+    ) -> MessageBlock:
+        rows = mcap_message_records(channel_id, sequence, log_time, publish_time, data)
+        return MessageBlock(channel_id, np.asarray(log_time, np.uint64), rows.tobytes(), rows.lengths())
+
+    @staticmethod
+    def from_messages(channel_id: int, messages: Sequence[tuple[int, int, int, bytes]]) -> MessageBlock:
+        """From (sequence, log_time, publish_time, data) tuples (for copying messages, e.g. in recover)."""
+        records = [
+            struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + len(data), channel_id, seq, log, pub) + data
+            for seq, log, pub, data in messages
+        ]
+        log_time = np.array([m[1] for m in messages], np.uint64)
+        return MessageBlock(channel_id, log_time, b"".join(records), np.array([len(r) for r in records], np.int64))
+
+
+class McapWriter:
+    """Writes an MCAP file: header at construction, then schemas/channels/metadata/attachments/chunks, `finish()`."""
+
+    def __init__(self, stream: BinaryIO, compression_level: int = 3) -> None:
+        self._stream = stream
+        self._compressor = zstandard.ZstdCompressor(level=compression_level)
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._message_counts: dict[int, int] = {}
+        self._time_range: tuple[int, int] | None = None
+        stream.write(MAGIC)
+        self._write(Header(profile=PROFILE, library=LIBRARY))
+
+    def _write(self, record) -> int:
+        """Write one record; returns its offset and length."""
+        builder = RecordBuilder()
+        record.write(builder)
+        data = builder.end()
+        offset = self._stream.tell()
+        self._stream.write(data)
+        return offset, len(data)
+
+    def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
+        schema_id = schema_id or len(self._schemas) + 1
+        self._schemas[schema_id] = Schema(id=schema_id, name=name, encoding=encoding, data=data)
+        self._write(self._schemas[schema_id])
+        return schema_id
+
+    def add_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None = None,
+        channel_id: int | None = None,
+    ) -> int:
+        channel_id = channel_id or len(self._channels) + 1
+        channel = Channel(id=channel_id, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                          metadata=dict(metadata or {}))
+        self._channels[channel_id] = channel
+        self._write(channel)
+        return channel_id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset, length = self._write(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0, create_time: int = 0) -> None:
+        record = Attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data)
+        offset, length = self._write(record)
+        self._attachment_indexes.append(
+            AttachmentIndex(offset=offset, length=length, log_time=log_time, create_time=create_time,
+                            data_size=len(data), name=name, media_type=media_type)
+        )
+
+    def add_chunk(self, blocks: Sequence[MessageBlock]) -> None:
+        """One zstd chunk holding every block's messages (block after block), then its message indexes."""
+        blocks = [b for b in blocks if len(b.log_time)]
+        if not blocks:
+            return
+        payload = b"".join(b.records for b in blocks)
+        start = min(int(b.log_time.min()) for b in blocks)
+        end = max(int(b.log_time.max()) for b in blocks)
+        compressed = self._compressor.compress(payload)
+        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
+                      uncompressed_crc=zlib.crc32(payload), uncompressed_size=len(payload))
+        chunk_offset, chunk_length = self._write(chunk)
+        index_offsets: dict[int, int] = {}
+        index_start = self._stream.tell()
+        block_start = 0
+        for b in blocks:
+            offsets = block_start + np.concatenate([[0], np.cumsum(b.record_lengths)[:-1]])
+            index_offsets[b.channel_id] = self._stream.tell()
+            self._stream.write(mcap_message_index(b.channel_id, b.log_time, offsets))
+            block_start += len(b.records)
+            self._message_counts[b.channel_id] = self._message_counts.get(b.channel_id, 0) + len(b.log_time)
+        self._chunk_indexes.append(
+            ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+                       chunk_length=chunk_length, message_index_offsets=index_offsets,
+                       message_index_length=self._stream.tell() - index_start, compression="zstd",
+                       compressed_size=len(compressed), uncompressed_size=len(payload))
+        )
+        lo, hi = self._time_range or (start, end)
+        self._time_range = (min(lo, start), max(hi, end))
+
+    def flush(self) -> None:
+        """Everything written so far reaches the OS: a killed process keeps it (an OS crash may not)."""
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """DataEnd, the summary section (schemas, channels, statistics, indexes, offsets), footer, magic."""
+        self._write(DataEnd(data_section_crc=0))
+        summary_start = self._stream.tell()
+        builder, offsets = RecordBuilder(), []
+        lo, hi = self._time_range or (0, 0)
+        statistics = Statistics(
+            message_count=sum(self._message_counts.values()), schema_count=len(self._schemas),
+            channel_count=len(self._channels), attachment_count=len(self._attachment_indexes),
+            metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
+            message_start_time=lo, message_end_time=hi, channel_message_counts=dict(self._message_counts),
+        )
+        groups = [
+            (Opcode.SCHEMA, list(self._schemas.values())),
+            (Opcode.CHANNEL, list(self._channels.values())),
+            (Opcode.STATISTICS, [statistics]),
+            (Opcode.CHUNK_INDEX, self._chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, self._attachment_indexes),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
+        ]
+        for opcode, records in groups:
+            group_start = builder.count
+            for record in records:
+                record.write(builder)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
+                                         group_length=builder.count - group_start))
+        summary_offset_start = summary_start + builder.count
+        for offset in offsets:
+            offset.write(builder)
+        summary = builder.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
+                         zlib.crc32(summary))
+        self._stream.write(summary)
+        self._write(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc))
+        self._stream.write(MAGIC)
+        self._stream.flush()
