@@ -6,11 +6,15 @@ Conventions (see DESIGN.md section 4):
 - Target candidates: movable joints whose child link's semantic label is in FLEX_LABELS (a `*_helper` link
   takes its child's label). Several: the largest `travel x size` wins, where travel is the range (prismatic,
   m) or range x largest radius from the hinge (revolute, m of arc) and size the part's box diagonal, on
-  unscaled geometry; ties go to the first joint name. `target_link` picks any movable joint explicitly.
+  unscaled geometry; ties go to the alphabetically first joint name. `target_link` picks any movable joint.
 - Continuous joints: URDF limits are used when given (lower < upper); otherwise the joint has no range
   (lower = upper = 0, held at its authored pose) and cannot be a target: an endless knob has no closed state.
 - Scale: DEFAULT_SCALE by the target's joint type (the FLEX paper); it multiplies mesh vertices, every origin
   translation and prismatic limits. Revolute limits are angles and stay.
+- Handle region (target link frame, closed state, seed 0): HANDLE_POINTS samples on the moving part's visuals
+  named "handle*"; otherwise its outer face: the surface band (5 % of the part's depth, 3-20 mm) farthest along
+  the motion direction (a hinge: only points at >= 70 % of the largest hinge distance). `handle_normal` is that
+  direction; only points where a pull along it drives q up are kept.
 - Mesh problems (missing, empty, undecodable, zero faces) skip that part with a warning; the load fails only
   when the target's moving part is left without collision geometry. Unsafe references always fail.
 """
