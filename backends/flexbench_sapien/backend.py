@@ -19,7 +19,7 @@ from flexbench.backends.base import Backend, BackendError
 from flexbench.geometry import yaw_matrix
 from flexbench.objects.model import ArticulatedObject, SimModel
 
-from flexbench_sapien.scene import Instance, base_pose, build_instance, effective_inertia, make_scene, sapien
+from flexbench_sapien.scene import Instance, build_instance, effective_inertia, make_scene, sapien
 
 
 class SapienBackend(Backend):
@@ -103,7 +103,7 @@ class SapienBackend(Backend):
     # ---- state writes ---------------------------------------------------------------------------------------
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
         for i, pose in zip(ids, poses):
-            self._articulations[i].set_root_pose(base_pose(pose))
+            self.instances[i].set_base_pose(pose)
         self._update_jacobians(ids, poses)
         self._read(ids)
 

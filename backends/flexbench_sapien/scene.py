@@ -1,4 +1,5 @@
-"""Build SAPIEN 3 (CPU PhysX) scenes and fixed-root two-link articulations from `SimModel` records.
+"""Build SAPIEN 3 (CPU PhysX) scenes and object instances from `SimModel` records: per instance a static actor
+with the static hulls and a fixed-root articulation (shapeless root, one moving link on the target joint).
 
 Every physical number comes from the SimModel; each PhysX default that would add physics of its own is
 overridden here: link damping 0.05 -> 0, joint friction coefficient 0.05 -> 0, link velocity caps of 10 m/s
@@ -32,11 +33,12 @@ physx = sapien.physx
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 # Collision groups (SAPIEN's [word0, word1, word2, word3]): a pair collides when word0 of one shares a bit with
-# word1 of the other. Object shapes are OBJECT_BIT and accept only ROBOT_BIT, so no object shape touches another
-# (within an instance or across instances) while a future robot (word0 = ROBOT_BIT) still collides with them.
+# word1 of the other, and is dropped for good when their word2 share a bit (and word3's low 16 bits are equal).
+# Object shapes are OBJECT_BIT, accept only ROBOT_BIT and drop each other through word2: no object shape ever
+# touches another (within an instance or across instances), while a body in ROBOT_BIT collides with them.
 ROBOT_BIT = 1 << 0
 OBJECT_BIT = 1 << 1
-OBJECT_COLLISION_GROUPS = [OBJECT_BIT, ROBOT_BIT, 0, 0]
+OBJECT_COLLISION_GROUPS = [OBJECT_BIT, ROBOT_BIT, OBJECT_BIT, 0]
 VELOCITY_CAP = 1.0e4  # m/s and rad/s: far above any FLEX motion, so PhysX never clamps a velocity
 # With contacts disabled a one-joint articulation needs few iterations: at 4/1 the analytic checks and the hard
 # limits (held to 1e-7 under 200 N) were already unchanged; 10/1 leaves margin at no measurable cost.
@@ -46,11 +48,17 @@ SOLVER_VELOCITY_ITERATIONS = 1
 
 @dataclass
 class Instance:
-    """One object instance in a scene: its articulation, moving link and target joint."""
+    """One object instance in a scene: the static body, the articulation, its moving link and target joint."""
 
+    body: physx.PhysxRigidStaticComponent
     articulation: physx.PhysxArticulation
     link: physx.PhysxArticulationLinkComponent
     joint: physx.PhysxArticulationJoint
+
+    def set_base_pose(self, pose: np.ndarray) -> None:
+        """Move the static body and the articulation root together to base pose (x, y, z, yaw)."""
+        self.body.entity.set_pose(base_pose(pose))
+        self.articulation.set_root_pose(base_pose(pose))
 
 
 def make_scene(config: SimConfig) -> sapien.Scene:
@@ -97,11 +105,23 @@ def effective_inertia(model: SimModel) -> float:
 
 
 def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name: str) -> Instance:
-    """Add one fixed-root articulation (static base link + moving link on one joint) at base pose (x, y, z, yaw)."""
+    """Add one instance at base pose (x, y, z, yaw): the static hulls on a PhysX static actor, and a fixed-root
+    articulation whose shapeless root carries the static mass and whose one link moves on the target joint.
+
+    The static hulls sit on a static actor rather than on the articulation root because PhysX refreshes the
+    bounds of every articulation shape each substep: measured 3x faster for 24 copies of the oven 7179."""
     material = physx.PhysxMaterial(model.contact_friction, model.contact_friction, 0.0)
 
+    body = physx.PhysxRigidStaticComponent()
+    _attach_hulls(body, model.static_hulls, material, name, "static")
+    body.name = f"{name}/static"
+    entity = sapien.Entity()
+    entity.name = body.name
+    entity.add_component(body)
+    entity.pose = base_pose(pose)
+    scene.add_entity(entity)
+
     base = physx.PhysxArticulationLinkComponent(None)
-    _attach_hulls(base, model.static_hulls, material, name, "static")
     lo, hi = _bounds(model.static_hulls)
     base.mass = model.static_mass
     base.cmass_local_pose = sapien.Pose((lo + hi) / 2.0)
@@ -123,16 +143,16 @@ def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name:
     joint.friction = 0.0
     joint.max_velocity = VELOCITY_CAP
 
-    for body in (base, link):
-        body.linear_damping = 0.0
-        body.angular_damping = 0.0
-        body.max_linear_velocity = VELOCITY_CAP
-        body.max_angular_velocity = VELOCITY_CAP
-        body.name = f"{name}/{'base' if body is base else 'moving'}"
+    for part in (base, link):
+        part.linear_damping = 0.0
+        part.angular_damping = 0.0
+        part.max_linear_velocity = VELOCITY_CAP
+        part.max_angular_velocity = VELOCITY_CAP
+        part.name = f"{name}/{'base' if part is base else 'moving'}"
         entity = sapien.Entity()
-        entity.name = body.name
-        entity.add_component(body)
-        if body is base:
+        entity.name = part.name
+        entity.add_component(part)
+        if part is base:
             entity.pose = base_pose(pose)
         scene.add_entity(entity)
 
@@ -141,11 +161,11 @@ def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name:
     articulation.sleep_threshold = 0.0  # a sleeping articulation would ignore state writes until woken
     articulation.solver_position_iterations = SOLVER_POSITION_ITERATIONS
     articulation.solver_velocity_iterations = SOLVER_VELOCITY_ITERATIONS
-    return Instance(articulation=articulation, link=link, joint=joint)
+    return Instance(body=body, articulation=articulation, link=link, joint=joint)
 
 
 def _attach_hulls(
-    body: physx.PhysxArticulationLinkComponent,
+    body: physx.PhysxRigidBaseComponent,
     hulls: list[np.ndarray],
     material: physx.PhysxMaterial,
     name: str,
