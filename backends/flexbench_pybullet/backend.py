@@ -1,7 +1,8 @@
 """The PyBullet 3 backend: N instances as N multibodies in one DIRECT-mode client (PyBullet's fastest batched path).
 
 Forces: `applyExternalForce(..., WORLD_FRAME)` is cleared by every `stepSimulation`, so the held world force is
-re-applied at the held world point before every substep. Reads come from `getJointState` / `getLinkState`
+re-applied at the held world point before every substep. Joint limits: PyBullet's own, made speculative
+(no overshoot) by flexbench_pybullet.limits. Reads come from `getJointState` / `getLinkState`
 (link frame, forward kinematics recomputed) into preallocated arrays after every step and state write;
 PyBullet's (x, y, z, w) quaternions are stored as (w, x, y, z). PyBullet's C-level output (its build banner and
 mesh warnings) is sent to /dev/null while it is imported, connects and builds.
@@ -19,8 +20,9 @@ from typing import Sequence
 import numpy as np
 
 from flexbench.backends.base import Backend, BackendError, SimConfig
-from flexbench.geometry import transform_points
-from flexbench.objects.model import ArticulatedObject
+from flexbench.geometry import quat_rotate, transform_points
+from flexbench.objects.model import ArticulatedObject, SimModel
+from flexbench_pybullet.limits import JointLimits, braking_torque
 from flexbench_pybullet.quiet import pybullet, quiet_c_output
 from flexbench_pybullet.scene import TARGET_LINK, ShapeCache, create_instance, yaw_quat_xyzw
 
@@ -40,7 +42,7 @@ class PybulletBackend(Backend):
             raise BackendError("PyBullet could not start a DIRECT-mode physics client")
         self._disconnect = weakref.finalize(self, pybullet.disconnect, physicsClientId=self._client)
         self._bodies: list[int] = []
-        self._allocate(0)
+        self._allocate([])
 
     @staticmethod
     def simulator_version() -> str:
@@ -53,7 +55,12 @@ class PybulletBackend(Backend):
         )
         pybullet.setGravity(0.0, 0.0, -GRAVITY if self.config.gravity else 0.0, physicsClientId=self._client)
 
-    def _allocate(self, n: int) -> None:
+    def _allocate(self, models: list[SimModel]) -> None:
+        """Per-instance constants and the preallocated read/force buffers of a scene of `models`."""
+        n = len(models)
+        self._axis = np.array([m.axis for m in models]).reshape(n, 3)
+        self._revolute = np.array([m.joint_type == "revolute" for m in models], dtype=bool)
+        self._limits = JointLimits.from_models(models, GRAVITY if self.config.gravity else 0.0)
         self._q = np.zeros(n)
         self._qd = np.zeros(n)
         self._pose = np.zeros((n, 7))
@@ -72,7 +79,7 @@ class PybulletBackend(Backend):
         with quiet_c_output(), tempfile.TemporaryDirectory(prefix="flexbench_pybullet_") as scratch:
             shapes = ShapeCache(self._client, Path(scratch))
             self._bodies = [create_instance(self._client, shapes, m, pose) for m, pose in zip(models, poses)]
-        self._allocate(len(objects))
+        self._allocate(models)
         self._refresh(range(len(self._bodies)))
 
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
@@ -92,16 +99,37 @@ class PybulletBackend(Backend):
         self._point[:] = points
 
     def step(self) -> None:
-        """Advance one control step: the held forces are re-applied before each of the `substeps` substeps."""
+        """Advance one control step: the held forces are re-applied before each of the `substeps` substeps, and
+        instances that could reach a joint limit get the speculative stop of flexbench_pybullet.limits."""
         active = np.flatnonzero(self._force.any(axis=1)).tolist()
         held = [(self._bodies[i], self._force[i].tolist(), self._point[i].tolist()) for i in active]
+        tau = self._generalized_forces()
+        lim, dt = self._limits, self.config.timestep
+        near = lim.at_risk(self._q, self._qd, tau, self.config.control_dt).tolist()
+        guarded = [
+            (self._bodies[i], float(tau[i]), lim.inertia[i], lim.damping[i], lim.lower[i], lim.upper[i]) for i in near
+        ]
         apply, world, client = pybullet.applyExternalForce, pybullet.WORLD_FRAME, self._client
         for _ in range(self.config.substeps):
             for body, force, point in held:
                 apply(body, TARGET_LINK, force, point, world, physicsClientId=client)
+            for body, t, inertia, damping, lower, upper in guarded:
+                q, v = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
+                brake = braking_torque(q, v, t, inertia, damping, lower, upper, dt)
+                if brake:
+                    pybullet.setJointMotorControl2(
+                        body, TARGET_LINK, pybullet.TORQUE_CONTROL, force=brake, physicsClientId=client
+                    )
             pybullet.stepSimulation(physicsClientId=client)
         self._force[:] = 0.0
         self._refresh(range(len(self._bodies)))
+
+    def _generalized_forces(self) -> np.ndarray:
+        """(N,) constant generalized force of each held world force and point on its target joint: F . a
+        (prismatic) or ((p - o) x F) . a (revolute), a the world axis through the link origin o."""
+        axis = quat_rotate(self._pose[:, 3:], self._axis)
+        moment = np.cross(self._point - self._pose[:, :3], self._force)
+        return np.einsum("ij,ij->i", np.where(self._revolute[:, None], moment, self._force), axis)
 
     def _refresh(self, ids: Sequence[int]) -> None:
         """Read joint state and target-link frame pose of instances `ids` into the preallocated buffers."""
