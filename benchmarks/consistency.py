@@ -1,6 +1,6 @@
 """Cross-backend consistency: every bundled object on every installed backend under the same force profile.
 
-    .venv/bin/python benchmarks/consistency.py [--manifest default] [--splits train,test] [--steps 200]
+    .venv/bin/python benchmarks/consistency.py [--manifest default] [--splits train,test] [--steps 200] [--gravity]
 
 Prints, per object, the pairwise RMS difference of the joint trajectories as % of the joint range and the max
 over pairs (target <= 2 %). The profile is flexbench.backends.consistency's, computed by the core from the
@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.progress import track
 from rich.table import Table
 
-from flexbench.backends import BackendError, available_backends, load_backend
+from flexbench.backends import BackendError, SimConfig, available_backends, load_backend
 from flexbench.backends.consistency import run_force_profile, rms_percent_of_range
 from flexbench.objects.mesh import ObjectError
 from flexbench.objects.model import ArticulatedObject
@@ -54,6 +54,7 @@ def main() -> int:
     parser.add_argument("--manifest", default=str(DEFAULT_MANIFEST), help="split manifest (path or bundled name)")
     parser.add_argument("--splits", default="train,test", help="comma-separated split names")
     parser.add_argument("--steps", type=int, default=200, help="control steps per trajectory")
+    parser.add_argument("--gravity", action="store_true", help="gravity on (FLEX trains without it)")
     args = parser.parse_args()
     console = Console(width=None if sys.stdout.isatty() else 160)
     if args.steps < 2:
@@ -69,13 +70,15 @@ def main() -> int:
         console.print(f"[red]need at least two installed backends to compare, found {backends}")
         return 2
     pairs = list(itertools.combinations(backends, 2))
+    config = SimConfig(gravity=args.gravity)
 
-    table = Table(title=f"Joint trajectories, pairwise RMS difference, % of the joint range ({args.steps} steps)")
+    table = Table(title=f"Joint trajectories, pairwise RMS difference, % of the joint range ({args.steps} steps, "
+                  f"gravity {'on' if args.gravity else 'off'})")
     for column in ("object", "category", "joint", *(f"{a}-{b}" for a, b in pairs), "max"):
         table.add_column(column, justify="left" if column in ("object", "category", "joint") else "right")
     worst = 0.0
     for obj in track(objects, description="consistency", console=Console(stderr=True), transient=True):
-        q = {name: run_force_profile(name, obj, args.steps) for name in backends}
+        q = {name: run_force_profile(name, obj, args.steps, config) for name in backends}
         rms = [rms_percent_of_range(q[a], q[b], obj) for a, b in pairs]
         worst = max(worst, *rms)
         table.add_row(obj.name, obj.category, obj.joint_type, *(f"{r:.3f}" for r in rms), f"{max(rms):.3f}")
