@@ -151,12 +151,13 @@ def _base(d: Draws, x0: float, x1: float, y0: float, z0: float, z1: float) -> tu
     return [], y0
 
 
-def _countertop(d: Draws, x0: float, x1: float, y1: float, z0: float, z1: float) -> tuple[list[Part], float]:
-    """An optional overhanging top slab; returns the parts and the y at which the shell must end."""
+def _countertop(d: Draws, x0: float, x1: float, y1: float, z0: float, z1: float, front: float) -> tuple[list[Part], float]:
+    """An optional overhanging top slab, reaching at most `front` past the body's front plane (the drawer
+    fronts' face, so handles stay the foremost part); returns the parts and the y at which the shell ends."""
     if d.choice("top", ("flush", "overhang")) == "flush":
         return [], y1
     t, over = d.uniform("top_thickness", 0.03, 0.06), d.uniform("top_overhang", 0.0, 0.06)
-    return [Part("countertop", [box(x0 - over, x1 + over, y1 - t, y1, z0, z1 + over)])], y1 - t
+    return [Part("countertop", [box(x0 - over, x1 + over, y1 - t, y1, z0, z1 + min(over, front))])], y1 - t
 
 
 @dataclass(frozen=True)
@@ -229,7 +230,8 @@ def cabinet(d: Draws) -> ObjectDesign:
     t = d.uniform("wall", 0.025, 0.05)
     x0, x1, y0, y1, z0, z1 = -w / 2, w / 2, -h / 2, h / 2, -depth / 2, depth / 2
     base, yb = _base(d, x0, x1, y0, z0, z1)
-    top, ys = _countertop(d, x0, x1, y1, z0, z1)
+    dd = draw_drawer(d, ("bar", "knob", "lip", "block"))
+    top, ys = _countertop(d, x0, x1, y1, z0, z1, dd.front_gap + dd.front_thickness)
     inner_lo, inner_hi = yb + t, ys - t
     layout = "top" if n == 1 else d.choice("layout", ("stack", "top"))
     if layout == "stack":
@@ -245,7 +247,6 @@ def cabinet(d: Draws) -> ObjectDesign:
         bays.append(Bay(lo, hi, front_lo, ys if i == 0 else hi + t / 2))
         if not (last and layout == "stack"):
             dividers.append(box(x0 + t, x1 - t, lo - t, lo, z0 + t, z1))
-    dd = draw_drawer(d, ("bar", "knob", "lip", "block"))
     drawers = _drawers(dd, bays, (x0, x1), t, z0 + t, z1, "centre")
     body_parts = [Part("frame", shell_panels(x0, x1, yb, ys, z0, z1, t) + dividers), *base, *top]
     if layout == "top":  # the closed compartment below the drawers: a fixed overlay panel
@@ -263,8 +264,9 @@ def trashcan(d: Draws) -> ObjectDesign:
     t = d.uniform("wall", 0.03, 0.05)
     x0, x1, y0, y1, z0, z1 = -w / 2, w / 2, -h / 2, h / 2, -depth / 2, depth / 2
     base, yb = _base(d, x0, x1, y0, z0, z1)
-    top, ys = _countertop(d, x0, x1, y1, z0, z1)
-    bins = _drawers(draw_drawer(d, ("bar", "lip", "block")), [Bay(yb + t, ys - t, yb, ys)], (x0, x1), t, z0 + t, z1, "top")
+    dd = draw_drawer(d, ("bar", "lip", "block"))
+    top, ys = _countertop(d, x0, x1, y1, z0, z1, dd.front_gap + dd.front_thickness)
+    bins = _drawers(dd, [Bay(yb + t, ys - t, yb, ys)], (x0, x1), t, z0 + t, z1, "top")
     body = LinkDesign("trashcan_body", [Part("frame", shell_panels(x0, x1, yb, ys, z0, z1, t)), *base, *top])
     return ObjectDesign("TrashCan", bins, body, d.params)
 

@@ -80,7 +80,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_0"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.5352"/>
+		<limit lower="0" upper="0.5521"/>
 	</joint>
 	<link name="link_1">
 		<visual name="drawer-6">
@@ -161,7 +161,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_1"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.5352"/>
+		<limit lower="0" upper="0.5521"/>
 	</joint>
 	<link name="link_2">
 		<visual name="frame-8">
@@ -200,6 +200,18 @@
 				<mesh filename="textured_objs/original-18.obj"/>
 			</geometry>
 		</visual>
+		<visual name="frame-8">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-19.obj"/>
+			</geometry>
+		</visual>
+		<visual name="panel-9">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-20.obj"/>
+			</geometry>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -234,6 +246,18 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-18.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-19.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-20.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -80,7 +80,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_0"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.5963"/>
+		<limit lower="0" upper="0.5485"/>
 	</joint>
 	<link name="link_1">
 		<visual name="drawer-6">
@@ -161,7 +161,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_1"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.5963"/>
+		<limit lower="0" upper="0.5485"/>
 	</joint>
 	<link name="link_2">
 		<visual name="frame-8">
@@ -200,7 +200,7 @@
 				<mesh filename="textured_objs/original-18.obj"/>
 			</geometry>
 		</visual>
-		<visual name="frame-8">
+		<visual name="leg-9">
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-19.obj"/>
@@ -222,18 +222,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-22.obj"/>
-			</geometry>
-		</visual>
-		<visual name="leg-9">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</visual>
-		<visual name="panel-10">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
 			</geometry>
 		</visual>
 		<collision>
@@ -294,18 +282,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-22.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -104,7 +104,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_0"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.6298"/>
+		<limit lower="0" upper="0.5945"/>
 	</joint>
 	<link name="link_1">
 		<visual name="drawer-6">
@@ -209,7 +209,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_1"/>
 		<parent link="link_2"/>
-		<limit lower="0" upper="0.6298"/>
+		<limit lower="0" upper="0.5945"/>
 	</joint>
 	<link name="link_2">
 		<visual name="frame-8">
@@ -248,22 +248,10 @@
 				<mesh filename="textured_objs/original-22.obj"/>
 			</geometry>
 		</visual>
-		<visual name="frame-8">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</visual>
 		<visual name="base-9">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
-			</geometry>
-		</visual>
-		<visual name="panel-10">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-25.obj"/>
+				<mesh filename="textured_objs/original-23.obj"/>
 			</geometry>
 		</visual>
 		<collision>
@@ -306,18 +294,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-25.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -38,18 +38,6 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</visual>
-		<visual name="handle-6">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-7.obj"/>
-			</geometry>
-		</visual>
-		<visual name="handle-6">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-8.obj"/>
-			</geometry>
-		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -86,6 +74,51 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</collision>
+	</link>
+	<joint name="joint_0" type="prismatic">
+		<origin xyz="0 0 0"/>
+		<axis xyz="0 0 1"/>
+		<child link="link_0"/>
+		<parent link="link_3"/>
+		<limit lower="0" upper="0.5075"/>
+	</joint>
+	<link name="link_1">
+		<visual name="drawer-7">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-7.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-7">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-8.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-7">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-9.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-7">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-10.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-7">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-11.obj"/>
+			</geometry>
+		</visual>
+		<visual name="handle-8">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-12.obj"/>
+			</geometry>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -98,63 +131,6 @@
 				<mesh filename="textured_objs/original-8.obj"/>
 			</geometry>
 		</collision>
-	</link>
-	<joint name="joint_0" type="prismatic">
-		<origin xyz="0 0 0"/>
-		<axis xyz="0 0 1"/>
-		<child link="link_0"/>
-		<parent link="link_3"/>
-		<limit lower="0" upper="0.5412"/>
-	</joint>
-	<link name="link_1">
-		<visual name="drawer-7">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-9.obj"/>
-			</geometry>
-		</visual>
-		<visual name="drawer-7">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-10.obj"/>
-			</geometry>
-		</visual>
-		<visual name="drawer-7">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-11.obj"/>
-			</geometry>
-		</visual>
-		<visual name="drawer-7">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-12.obj"/>
-			</geometry>
-		</visual>
-		<visual name="drawer-7">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-13.obj"/>
-			</geometry>
-		</visual>
-		<visual name="handle-8">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-14.obj"/>
-			</geometry>
-		</visual>
-		<visual name="handle-8">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-15.obj"/>
-			</geometry>
-		</visual>
-		<visual name="handle-8">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-16.obj"/>
-			</geometry>
-		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -177,30 +153,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-12.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-13.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-14.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-15.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-16.obj"/>
 			</geometry>
 		</collision>
 	</link>
@@ -209,57 +161,69 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_1"/>
 		<parent link="link_3"/>
-		<limit lower="0" upper="0.5412"/>
+		<limit lower="0" upper="0.5075"/>
 	</joint>
 	<link name="link_2">
 		<visual name="drawer-9">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-17.obj"/>
+				<mesh filename="textured_objs/original-13.obj"/>
 			</geometry>
 		</visual>
 		<visual name="drawer-9">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-14.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-9">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-15.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-9">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-16.obj"/>
+			</geometry>
+		</visual>
+		<visual name="drawer-9">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-17.obj"/>
+			</geometry>
+		</visual>
+		<visual name="handle-10">
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-18.obj"/>
 			</geometry>
 		</visual>
-		<visual name="drawer-9">
+		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-19.obj"/>
+				<mesh filename="textured_objs/original-13.obj"/>
 			</geometry>
-		</visual>
-		<visual name="drawer-9">
+		</collision>
+		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-20.obj"/>
+				<mesh filename="textured_objs/original-14.obj"/>
 			</geometry>
-		</visual>
-		<visual name="drawer-9">
+		</collision>
+		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-21.obj"/>
+				<mesh filename="textured_objs/original-15.obj"/>
 			</geometry>
-		</visual>
-		<visual name="handle-10">
+		</collision>
+		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-22.obj"/>
+				<mesh filename="textured_objs/original-16.obj"/>
 			</geometry>
-		</visual>
-		<visual name="handle-10">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</visual>
-		<visual name="handle-10">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
-			</geometry>
-		</visual>
+		</collision>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -270,42 +234,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-18.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-19.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-20.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-21.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-22.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-23.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-24.obj"/>
 			</geometry>
 		</collision>
 	</link>
@@ -314,57 +242,99 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_2"/>
 		<parent link="link_3"/>
-		<limit lower="0" upper="0.5412"/>
+		<limit lower="0" upper="0.5075"/>
 	</joint>
 	<link name="link_3">
 		<visual name="frame-11">
 			<origin xyz="0 0 0"/>
 			<geometry>
+				<mesh filename="textured_objs/original-19.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-20.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-21.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-22.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-23.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-24.obj"/>
+			</geometry>
+		</visual>
+		<visual name="frame-11">
+			<origin xyz="0 0 0"/>
+			<geometry>
 				<mesh filename="textured_objs/original-25.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-26.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-27.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-28.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-29.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-30.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-11">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-31.obj"/>
 			</geometry>
 		</visual>
 		<visual name="base-12">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-32.obj"/>
+				<mesh filename="textured_objs/original-26.obj"/>
 			</geometry>
 		</visual>
+		<visual name="countertop-13">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-27.obj"/>
+			</geometry>
+		</visual>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-19.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-20.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-21.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-22.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-23.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-24.obj"/>
+			</geometry>
+		</collision>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -381,36 +351,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-27.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-28.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-29.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-30.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-31.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-32.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -80,7 +80,7 @@
 		<axis xyz="0 0 1"/>
 		<child link="link_0"/>
 		<parent link="link_1"/>
-		<limit lower="0" upper="0.7541"/>
+		<limit lower="0" upper="0.5941"/>
 	</joint>
 	<link name="link_1">
 		<visual name="frame-5">
@@ -113,12 +113,6 @@
 				<mesh filename="textured_objs/original-11.obj"/>
 			</geometry>
 		</visual>
-		<visual name="countertop-6">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-12.obj"/>
-			</geometry>
-		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -147,12 +141,6 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-11.obj"/>
-			</geometry>
-		</collision>
-		<collision>
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-12.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -38,6 +38,18 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</visual>
+		<visual name="handle-4">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-7.obj"/>
+			</geometry>
+		</visual>
+		<visual name="handle-4">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-8.obj"/>
+			</geometry>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -74,6 +86,18 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-7.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-8.obj"/>
+			</geometry>
+		</collision>
 	</link>
 	<joint name="joint_0" type="prismatic">
 		<origin xyz="0 0 0"/>
@@ -86,18 +110,6 @@
 		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-7.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-5">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-8.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-5">
-			<origin xyz="0 0 0"/>
-			<geometry>
 				<mesh filename="textured_objs/original-9.obj"/>
 			</geometry>
 		</visual>
@@ -113,13 +125,13 @@
 				<mesh filename="textured_objs/original-11.obj"/>
 			</geometry>
 		</visual>
-		<visual name="leg-6">
+		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-12.obj"/>
 			</geometry>
 		</visual>
-		<visual name="leg-6">
+		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-13.obj"/>
@@ -137,18 +149,18 @@
 				<mesh filename="textured_objs/original-15.obj"/>
 			</geometry>
 		</visual>
-		<collision>
+		<visual name="leg-6">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-7.obj"/>
+				<mesh filename="textured_objs/original-16.obj"/>
 			</geometry>
-		</collision>
-		<collision>
+		</visual>
+		<visual name="leg-6">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-8.obj"/>
+				<mesh filename="textured_objs/original-17.obj"/>
 			</geometry>
-		</collision>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -189,6 +201,18 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-15.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-16.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-17.obj"/>
 			</geometry>
 		</collision>
 	</link>

@@ -38,6 +38,18 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</visual>
+		<visual name="handle-4">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-7.obj"/>
+			</geometry>
+		</visual>
+		<visual name="handle-4">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-8.obj"/>
+			</geometry>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -74,6 +86,18 @@
 				<mesh filename="textured_objs/original-6.obj"/>
 			</geometry>
 		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-7.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-8.obj"/>
+			</geometry>
+		</collision>
 	</link>
 	<joint name="joint_0" type="prismatic">
 		<origin xyz="0 0 0"/>
@@ -86,18 +110,6 @@
 		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-7.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-5">
-			<origin xyz="0 0 0"/>
-			<geometry>
-				<mesh filename="textured_objs/original-8.obj"/>
-			</geometry>
-		</visual>
-		<visual name="frame-5">
-			<origin xyz="0 0 0"/>
-			<geometry>
 				<mesh filename="textured_objs/original-9.obj"/>
 			</geometry>
 		</visual>
@@ -113,18 +125,24 @@
 				<mesh filename="textured_objs/original-11.obj"/>
 			</geometry>
 		</visual>
-		<collision>
+		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-7.obj"/>
+				<mesh filename="textured_objs/original-12.obj"/>
 			</geometry>
-		</collision>
-		<collision>
+		</visual>
+		<visual name="frame-5">
 			<origin xyz="0 0 0"/>
 			<geometry>
-				<mesh filename="textured_objs/original-8.obj"/>
+				<mesh filename="textured_objs/original-13.obj"/>
 			</geometry>
-		</collision>
+		</visual>
+		<visual name="countertop-6">
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-14.obj"/>
+			</geometry>
+		</visual>
 		<collision>
 			<origin xyz="0 0 0"/>
 			<geometry>
@@ -141,6 +159,24 @@
 			<origin xyz="0 0 0"/>
 			<geometry>
 				<mesh filename="textured_objs/original-11.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-12.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-13.obj"/>
+			</geometry>
+		</collision>
+		<collision>
+			<origin xyz="0 0 0"/>
+			<geometry>
+				<mesh filename="textured_objs/original-14.obj"/>
 			</geometry>
 		</collision>
 	</link>
