@@ -5,7 +5,7 @@ tau = F . dp/dq on the target joint: F . a (prismatic) or ((p - o) x F) . a (rev
 o a point on it, both in the world (what mj_applyFT would compute). It is written into qfrc_applied once per
 control step and cleared after it. The axes and anchors are constant for a welded base: they are read from
 MuJoCo (xaxis, xanchor) once after build and after every base-pose change. Poses in MjData are stale after
-mj_step (they lag one substep), so each step ends with mj_kinematics (about 0.5 us for one instance, 4 us for 64).
+mj_step (they lag one substep), so each step ends with mj_kinematics, cheap next to the substeps.
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ class MujocoBackend(Backend):
         super().__init__(config)
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
+        self.index: SceneIndex | None = None
+        self._q, self._qd, self._pose = np.zeros(0), np.zeros(0), np.zeros((0, 7))
 
     @staticmethod
     def simulator_version() -> str:
