@@ -92,7 +92,7 @@ def draw_handle(d: Draws, styles: tuple[str, ...]) -> HandleDraw:
     style = d.choice("handle_style", styles)
     if style == "bar":
         thickness = d.uniform("handle_thickness", 0.03, 0.05)
-        protrusion = round(thickness + d.uniform("handle_grip_gap", 0.04, 0.08), 4)
+        protrusion = round(thickness + d.uniform("handle_grip_gap", 0.05, 0.1), 4)
         fraction = d.uniform("handle_length_fraction", 0.3, 0.65)
     elif style == "knob":
         thickness = d.uniform("handle_thickness", 0.06, 0.1)
