@@ -8,37 +8,38 @@ from torch.utils.data import Dataset
 
 from flexbench.datasets.episodes import McapEpisodes
 
+FIELDS = ("state", "action", "reward", "next_state", "done", "success")
+
 
 class McapStepDataset(Dataset):
-    """Transitions {state, action (= force), reward, next_state, done} of every episode, held as float32 tensors.
+    """Transitions {state, action, reward, next_state, done, success} of every episode, as float32 tensors.
 
-    Transition k of an episode pairs step k with step k + 1's state. The last step of an episode has no recorded
-    successor: its next_state repeats its state and done is 1 (mask it out of any bootstrap)."""
+    A recorded row k holds the force of control step k and the state it led to, so transition k (k >= 1) is
+    (state of row k-1, force of row k, reward of row k, state of row k); an episode of T rows gives T-1
+    transitions (the state before its first force is not recorded). `done` is 1 on an episode's last transition;
+    `success` is the joint's success flag after the step (a success at `done` is a terminal state, a failure a
+    time limit)."""
 
     def __init__(self, episodes: McapEpisodes) -> None:
-        states, actions, rewards, next_states, dones = [], [], [], [], []
+        parts: dict[str, list[np.ndarray]] = {name: [] for name in FIELDS}
         for episode in episodes:
-            if len(episode) == 0:
+            if len(episode) < 2:
                 continue
-            states.append(episode.state)
-            actions.append(episode.force)
-            rewards.append(episode.reward)
-            next_states.append(np.concatenate([episode.state[1:], episode.state[-1:]]))
-            done = np.zeros(len(episode))
+            parts["state"].append(episode.state[:-1])
+            parts["action"].append(episode.force[1:])
+            parts["reward"].append(episode.reward[1:])
+            parts["next_state"].append(episode.state[1:])
+            done = np.zeros(len(episode) - 1)
             done[-1] = 1.0
-            dones.append(done)
-        def stack(parts: list[np.ndarray], width: int) -> torch.Tensor:
-            data = np.concatenate(parts) if parts else np.zeros((0, width))
-            return torch.as_tensor(data, dtype=torch.float32)
-        self.state = stack(states, 6)
-        self.action = stack(actions, 3)
-        self.reward = stack(rewards, 1)
-        self.next_state = stack(next_states, 6)
-        self.done = stack(dones, 1)
+            parts["done"].append(done)
+            parts["success"].append(episode.success[1:])
+        empty = {"state": (0, 6), "action": (0, 3), "next_state": (0, 6)}
+        for name in FIELDS:
+            data = np.concatenate(parts[name]) if parts[name] else np.zeros(empty.get(name, (0,)))
+            setattr(self, name, torch.as_tensor(data, dtype=torch.float32))
 
     def __len__(self) -> int:
         return len(self.state)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {"state": self.state[i], "action": self.action[i], "reward": self.reward[i],
-                "next_state": self.next_state[i], "done": self.done[i]}
+        return {name: getattr(self, name)[i] for name in FIELDS}

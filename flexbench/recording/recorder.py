@@ -154,10 +154,14 @@ class McapRecorder:
         self._length[instance] = 0
         self._open_ids = np.array(sorted(self._open), dtype=np.int64)
 
-    def log_step(self, t: float, state: np.ndarray, force: np.ndarray, point: np.ndarray, reward: np.ndarray,
+    def log_step(self, t: float | np.ndarray, state: np.ndarray, force: np.ndarray, point: np.ndarray, reward: np.ndarray,
                  q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray, success: np.ndarray,
                  active: np.ndarray) -> None:
-        """Append one control step for every instance with an open episode (arrays have a leading instance axis)."""
+        """Append one control step for every instance with an open episode (arrays have a leading instance axis).
+
+        Row k of an episode describes control step k as it ended: `force` (N) held at `point` (m) during the
+        step, and the `state`, `reward`, `q`, `qd`, `link_pose`, `success` it led to, at simulated time `t` (s; a
+        float or one per instance). The arrays are copied: views into the env's buffers are fine."""
         if not self._open:
             return
         n = len(state)
@@ -173,7 +177,7 @@ class McapRecorder:
         if self._longest >= self._buffer.shape[1]:
             self._grow_capacity()
         rows, c = self._rows, BUFFER_COLUMNS
-        rows[:, c["t"]] = t
+        rows[:, c["t"].start] = t
         rows[:, c["state"]] = state
         rows[:, c["force"]] = force
         rows[:, c["point"]] = point

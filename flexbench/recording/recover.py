@@ -14,8 +14,8 @@ from pathlib import Path
 
 from mcap.records import Attachment, Channel, Metadata, Schema
 
-from flexbench.datasets.episodes import episode_arrays, parse_episode_info
 from flexbench.recording.errors import DatasetError
+from flexbench.recording.layout import episode_arrays, parse_episode_info
 from flexbench.recording.reader import Damage, RawMessage, scan
 from flexbench.recording.schema import EPISODE_METADATA, STEP_TOPIC
 from flexbench.recording.writer import McapWriter, MessageBlock

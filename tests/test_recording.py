@@ -1,0 +1,254 @@
+"""McapRecorder round trips: synthetic batched episodes and real ones on every backend read back identical, through
+flexbench's reader, mcap's own readers and the protobuf schemas Foxglove decodes with."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from typer.testing import CliRunner
+
+from flexbench.cli.main import app
+from flexbench.datasets import McapEpisodes
+from flexbench.geometry import quat_rotate
+from flexbench.recording import EpisodeMeta, McapRecorder
+from flexbench.recording.schema import STEP_SIZE, step_message_class
+from flexbench.recording.validate import validate
+from flexbench.recording.viewer import ARROW_M_PER_N
+
+FIELDS = ("t", "state", "force", "point", "reward", "q", "qd", "link_pose", "success", "active")
+
+
+def random_rows(rng: np.random.Generator, n: int, t: float) -> dict[str, np.ndarray | float]:
+    pose = rng.normal(size=(n, 7))
+    pose[:, 3:] /= np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
+    return {"t": t, "state": rng.normal(size=(n, 6)), "force": rng.normal(size=(n, 3)) * 3,
+            "point": rng.normal(size=(n, 3)), "reward": rng.normal(size=n), "q": rng.normal(size=n),
+            "qd": rng.normal(size=n), "link_pose": pose, "success": rng.random(n) < 0.3, "active": rng.random(n) < 0.9}
+
+
+def record_synthetic(path: Path, lengths: list[list[int]], viewer_every: int = 1, seed: int = 0,
+                     on_end=None) -> dict[int, dict]:
+    """Drive a recorder with len(lengths) instances, instance i running episodes of lengths[i] back to back
+    (staggered across instances); returns the expected arrays and outcome of every episode by its index."""
+    rng = np.random.default_rng(seed)
+    n = len(lengths)
+    queues = [list(ls) for ls in lengths]
+    current: list[dict | None] = [None] * n
+    expected: dict[int, dict] = {}
+    next_index, step = 0, 0
+    attachments = {"config.json": json.dumps({"seed": seed}).encode(), "objects/7179/mobility.urdf": b"<robot/>"}
+    with McapRecorder(path, {"config": {"seed": seed}, "backend": "synthetic"}, attachments, viewer_every) as rec:
+        while any(queues) or any(c is not None for c in current):
+            for i in range(n):
+                if current[i] is None and queues[i]:
+                    meta = EpisodeMeta(next_index, seed, "synthetic", "synthetic 0", f"obj{i}", "cabinet", "prismatic")
+                    current[i] = {"meta": meta, "length": queues[i].pop(0), "rows": []}
+                    rec.begin_episode(i, meta)
+                    next_index += 1
+            rows = random_rows(rng, n, step * 0.05)
+            rows["t"] = np.full(n, step * 0.05) + np.arange(n)  # per-instance clocks
+            rec.log_step(**rows)
+            step += 1
+            for i in range(n):
+                if current[i] is not None:
+                    current[i]["rows"].append({k: np.array(v[i]) for k, v in rows.items()})
+                    if len(current[i]["rows"]) == current[i]["length"]:
+                        ep = current[i]
+                        success, chi = bool(rng.random() < 0.5), float(rng.random())
+                        rec.end_episode(i, success, chi)
+                        expected[ep["meta"].index] = {
+                            "meta": ep["meta"], "instance": i, "succeeded": success, "chi": chi,
+                            **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS},
+                        }
+                        current[i] = None
+                        if on_end is not None:
+                            on_end(ep["meta"].index)
+    return expected
+
+
+def assert_episode_equal(episode, want: dict) -> None:
+    assert episode.meta == want["meta"]
+    assert (episode.instance, episode.succeeded, episode.chi) == (want["instance"], want["succeeded"], want["chi"])
+    for name in FIELDS:
+        got = getattr(episode, name)
+        assert got.shape == want[name].shape, name
+        assert np.array_equal(got, want[name]), name
+    assert episode.success.dtype == bool and episode.active.dtype == bool
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory) -> tuple[Path, dict[int, dict]]:
+    path = tmp_path_factory.mktemp("rec") / "synthetic.mcap"
+    # 3 instances, staggered; one episode of 600 steps forces the buffers to grow past their initial capacity.
+    expected = record_synthetic(path, [[5, 600, 3], [40, 40, 1], [17, 2, 9, 30]], viewer_every=1)
+    return path, expected
+
+
+def test_synthetic_round_trip_reads_back_identical_arrays(synthetic):
+    path, expected = synthetic
+    with McapEpisodes(path) as episodes:
+        assert len(episodes) == len(expected) == 10
+        by_index = {e.meta.index: e for e in episodes}
+        assert sorted(by_index) == sorted(expected)
+        for index, want in expected.items():
+            assert_episode_equal(by_index[index], want)
+        assert episodes.run["backend"] == "synthetic"
+        assert json.loads(episodes.run["config"]) == {"seed": 0}
+        assert episodes.run["step_schema"] == "flexbench.Step v1"
+        assert episodes[-1].meta == episodes[len(episodes) - 1].meta
+        with pytest.raises(IndexError):
+            episodes[len(episodes)]
+    assert validate(path) == []
+
+
+def test_random_access_decompresses_only_the_episode_chunk(tmp_path):
+    path = tmp_path / "many.mcap"
+    expected = record_synthetic(path, [[50] * 20], viewer_every=2)
+    with McapEpisodes(path) as episodes:
+        opened = episodes.file.bytes_read
+        assert episodes.file.chunks_decompressed == 0
+        assert_episode_equal(episodes[13], expected[13])
+        assert episodes.file.chunks_decompressed == 1
+        chunk = next(c for c in episodes.file.summary.chunk_indexes if c.message_start_time == episodes.infos[13].start_time_ns)
+        assert episodes.file.bytes_read - opened < 2 * chunk.chunk_length
+        assert episodes.file.bytes_read < episodes.file.size / 5
+
+
+def test_mcap_readers_and_protobuf_decoders_read_every_topic(synthetic):
+    path, expected = synthetic
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert topics == {"/flexbench/step": "flexbench.Step", "/tf": "foxglove.FrameTransforms",
+                          "/flexbench/force": "foxglove.SceneUpdate"}
+        steps, tf, arrows, last_time = [], [], [], -1
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+            assert message.log_time >= last_time
+            last_time = message.log_time
+            {"/flexbench/step": steps, "/tf": tf, "/flexbench/force": arrows}[channel.topic].append((message, decoded))
+        assert {m.name for m in reader.iter_metadata()} == {"flexbench.run", "flexbench.episode"}
+        assert {a.name for a in reader.iter_attachments()} == {"config.json", "objects/7179/mobility.urdf"}
+    total = sum(len(e["t"]) for e in expected.values())
+    assert len(steps) == len(tf) == len(arrows) == total
+    for message, step in steps:
+        want = expected[step.episode]
+        k = step.step
+        assert step.instance == want["instance"] and step.t == want["t"][k]
+        assert list(step.state) == list(want["state"][k]) and list(step.link_pose) == list(want["link_pose"][k])
+        assert (step.success, step.active) == (want["success"][k], want["active"][k])
+        assert message.publish_time == round(want["t"][k] * 1e9)
+    for (message, transforms), (_, step) in zip(tf, steps):
+        frame = transforms.transforms[0]
+        assert frame.timestamp.seconds * 10**9 + frame.timestamp.nanos == message.log_time
+        pose = expected[step.episode]["link_pose"][step.step]
+        got = [frame.translation.x, frame.translation.y, frame.translation.z,
+               frame.rotation.w, frame.rotation.x, frame.rotation.y, frame.rotation.z]
+        assert np.allclose(got, pose) and (frame.parent_frame_id, frame.child_frame_id) == ("world", "target_link")
+    for (message, scene), (_, step) in zip(arrows, steps):
+        arrow = scene.entities[0].arrows[0]
+        q = arrow.pose.orientation
+        length = arrow.shaft_length + arrow.head_length
+        force = quat_rotate(np.array([q.w, q.x, q.y, q.z]), np.array([1.0, 0, 0])) * length / ARROW_M_PER_N
+        assert np.allclose(force, expected[step.episode]["force"][step.step])
+        p = arrow.pose.position
+        assert np.allclose([p.x, p.y, p.z], expected[step.episode]["point"][step.step])
+
+
+def test_step_messages_decode_with_a_generic_protobuf_class(synthetic):
+    path, expected = synthetic
+    Step = step_message_class()
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["/flexbench/step"]):
+            assert len(message.data) == STEP_SIZE
+            step = Step.FromString(message.data)
+            assert list(step.force) == list(expected[step.episode]["force"][step.step])
+
+
+def test_episodes_are_monotonic_and_separate_in_log_time(synthetic):
+    path, _ = synthetic
+    with McapEpisodes(path) as episodes:
+        infos = episodes.infos
+        for before, after in zip(infos, infos[1:]):
+            assert after.start_time_ns > before.end_time_ns
+        for info, episode in zip(infos, episodes):
+            assert info.length == len(episode)
+            assert info.end_time_ns - info.start_time_ns == round((episode.t[-1] - episode.t[0]) * 1e9)
+
+
+def test_a_killed_file_streams_every_flushed_episode(tmp_path):
+    """What DESIGN.md measured: a writer that never finishes leaves what it flushed readable straight through."""
+    path = tmp_path / "open.mcap"
+    rec = McapRecorder(path, {})
+    rng = np.random.default_rng(1)
+    for e in range(3):
+        rec.begin_episode(0, EpisodeMeta(e, 0, "b", "v", "o", "c", "prismatic"))
+        for k in range(10):
+            rec.log_step(**random_rows(rng, 1, k * 0.05))
+        rec.end_episode(0, True, 1.0)
+    messages = []
+    with open(path, "rb") as f:  # no close(): the file has no summary, as after a kill
+        with pytest.raises(EndOfFile):  # mcap's streaming reader stops at the missing footer
+            for item in NonSeekingReader(f).iter_messages(log_time_order=False):
+                messages.append(item)
+    assert len(messages) == 3 * 10 * 3
+    rec.close()
+
+
+def test_viewer_every_thins_the_viewer_topics(tmp_path):
+    path = tmp_path / "thin.mcap"
+    expected = record_synthetic(path, [[23, 7]], viewer_every=5)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        counts = reader.get_summary().statistics.channel_message_counts
+        topics = {c.id: c.topic for c in reader.get_summary().channels.values()}
+    by_topic = {topics[i]: n for i, n in counts.items()}
+    assert by_topic == {"/flexbench/step": 30, "/tf": math.ceil(23 / 5) + math.ceil(7 / 5),
+                        "/flexbench/force": math.ceil(23 / 5) + math.ceil(7 / 5)}
+    off = tmp_path / "off.mcap"
+    record_synthetic(off, [[4]], viewer_every=0)
+    with McapEpisodes(off) as episodes:
+        assert {c.topic for c in episodes.file.summary.channels.values()} == {"/flexbench/step"}
+        assert len(episodes[0]) == 4
+    assert validate(path) == [] and validate(off) == []
+    assert len(expected) == 2
+
+
+def test_rows_without_an_open_episode_are_ignored_and_bad_shapes_rejected(tmp_path):
+    rng = np.random.default_rng(2)
+    with McapRecorder(tmp_path / "x.mcap", {}) as rec:
+        rec.log_step(**random_rows(rng, 4, 0.0))  # nothing open yet
+        rec.begin_episode(2, EpisodeMeta(0, 0, "b", "v", "o", "c", "revolute"))
+        kept = random_rows(rng, 4, 0.05)
+        rec.log_step(**kept)
+        bad = random_rows(rng, 4, 0.1)
+        bad["state"] = bad["state"][:, :5]
+        with pytest.raises(ValueError, match="state"):
+            rec.log_step(**bad)
+        with pytest.raises(ValueError, match="instance 2"):
+            rec.log_step(**random_rows(rng, 2, 0.1))
+        with pytest.raises(ValueError, match="no episode is open on instance 1"):
+            rec.end_episode(1, False, 0.0)
+        rec.end_episode(2, False, 0.25)
+    with McapEpisodes(tmp_path / "x.mcap") as episodes:
+        assert len(episodes) == 1 and len(episodes[0]) == 1
+        assert np.array_equal(episodes[0].state[0], kept["state"][2])
+
+
+def test_info_and_validate_commands(synthetic, tmp_path):
+    path, _ = synthetic
+    runner = CliRunner()
+    result = runner.invoke(app, ["dataset", "info", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "10 episodes" in result.output and "flexbench.Step" in result.output and "config.json" in result.output
+    result = runner.invoke(app, ["dataset", "validate", str(path)])
+    assert result.exit_code == 0 and "valid" in result.output
