@@ -260,7 +260,8 @@ def test_physx_defaults_are_overridden_by_the_spec():
     assert np.allclose(link.cmass_local_pose.p, [0.01, 0.2, 0.0], atol=1e-6)
     for body in (base, link):
         assert body.linear_damping == 0.0 and body.angular_damping == 0.0
-    assert inst.joint.friction == 0.0 and inst.joint.stiffness == 0.0
+    assert inst.joint.friction == 0.0 and inst.joint.stiffness == 0.0 and inst.joint.armature[0] == 0.0
+    assert inst.joint.max_velocity >= 1e4 and link.max_linear_velocity >= 1e4 and link.max_angular_velocity >= 1e4
     assert inst.joint.damping == pytest.approx(0.3)
     assert np.allclose(inst.joint.limit, [[0.0, 1.5]])
 

@@ -72,6 +72,7 @@ class SapienBackend(Backend):
         # x, y, z) in the order entities were added (SAPIEN 3's Scene::packEntityPoses); checked below.
         order = {e.per_scene_id: k for k, e in enumerate(self.scene.entities)}
         self._pose_rows = np.array([order[link.entity.per_scene_id] for link in self._links])
+        self._packed = np.zeros((n, 7), dtype=np.float32)
 
         friction = np.array([m.joint_friction for m in per_instance])
         self._friction_ids = np.flatnonzero(friction > 0.0)
@@ -160,9 +161,10 @@ class SapienBackend(Backend):
             art = self._articulations[i]
             self._q[i] = art.get_qpos()[0] + self._q_rounding[i]
             self._qd[i] = art.get_qvel()[0]
-        packed = np.frombuffer(self.scene.pack_poses(), dtype=np.float32).reshape(-1, 7)[self._pose_rows]
-        self._pose[:, :3] = packed[:, 4:]
-        self._pose[:, 3:] = packed[:, :4]  # SAPIEN quaternions are (w, x, y, z), the flexbench order
+        every_entity = np.frombuffer(self.scene.pack_poses(), dtype=np.float32).reshape(-1, 7)
+        np.take(every_entity, self._pose_rows, axis=0, out=self._packed)
+        self._pose[:, :3] = self._packed[:, 4:]
+        self._pose[:, 3:] = self._packed[:, :4]  # SAPIEN quaternions are (w, x, y, z), the flexbench order
 
     def joint_positions(self) -> np.ndarray:
         return self._q
