@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexbench.backends import SimConfig, make_backend
+from flexbench.backends import BackendError, SimConfig, make_backend
 from flexbench.backends.consistency import joint_axes, opening_directions
 from flexbench.geometry import quat_to_matrix, transform_points, yaw_matrix
 from flexbench.objects.generate import generate_object
@@ -219,6 +219,15 @@ def test_meshes_are_shared_between_instances_of_one_object() -> None:
     obj = cabinet("revolute", 1.5)
     b = built([obj] * 5, np.array([[i, 0.0, 0.0, 0.1 * i] for i in range(5)]))
     assert b.model.nmesh == 2 and b.model.ngeom == 10
+
+
+def test_uncompilable_hull_gets_a_one_line_error_naming_the_object() -> None:
+    obj = cabinet("prismatic", 0.3)
+    line = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    obj.links["base"].collisions.append(MeshPart(Path("line.obj"), "line", line, np.zeros((0, 3), int), line, False))
+    with pytest.raises(BackendError, match="box_prismatic") as info:
+        built([obj], np.zeros((1, 4)))
+    assert "\n" not in str(info.value)
 
 
 def test_bare_step_rate_runs_the_same_model() -> None:

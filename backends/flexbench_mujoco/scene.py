@@ -85,14 +85,16 @@ def limit_solref(sm: SimModel, timestep: float) -> tuple[float, float]:
     return timeconst, float(np.sqrt(b / (2.0 * timeconst * k)))
 
 
-def _mesh_name(spec: mujoco.MjSpec, key: str, vertices: np.ndarray) -> str:
-    """Add a convex mesh of `vertices` once (keyed) and return its name."""
-    if spec.mesh(key) is None:
-        spec.add_mesh(name=key, uservert=np.ascontiguousarray(vertices, dtype=np.float64).ravel().tolist())
-    return key
+def _add_meshes(spec: mujoco.MjSpec, prefix: str, hulls: list[np.ndarray]) -> list[str]:
+    """Add one convex mesh per hull vertex set; returns their names (prefixed, so errors name the object)."""
+    names = [f"{prefix}{k}" for k in range(len(hulls))]
+    for name, vertices in zip(names, hulls):
+        spec.add_mesh(name=name, uservert=np.ascontiguousarray(vertices, dtype=np.float64).ravel().tolist())
+    return names
 
 
-def _add_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, meshes: list[str], friction: float) -> None:
+def _add_geoms(body: mujoco.MjsBody, meshes: list[str], friction: float) -> None:
+    """Collision geoms of `meshes` on `body`: object collision bits, the spec's sliding friction, no mass."""
     for mesh in meshes:
         body.add_geom(
             type=mujoco.mjtGeom.mjGEOM_MESH,
@@ -125,23 +127,26 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
     spec.option.gravity = [0.0, 0.0, -GRAVITY if config.gravity else 0.0]
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
-    unique: dict[int, tuple[int, SimModel]] = {}  # id(object) -> (its mesh-name prefix, its SimModel)
+    # id(object) -> its SimModel and mesh names (static, moving): meshes are added once per distinct object.
+    unique: dict[int, tuple[SimModel, list[str], list[str]]] = {}
     per_instance: list[SimModel] = []
     for i, (obj, pose) in enumerate(zip(objects, poses)):
         if id(obj) not in unique:
             try:
-                unique[id(obj)] = (len(unique), obj.sim_model())
+                sm = obj.sim_model()
             except ValueError as exc:
                 raise BackendError(str(exc)) from exc
-        u, sm = unique[id(obj)]
+            prefix = f"{obj.name}#{len(unique)}"
+            unique[id(obj)] = (sm, _add_meshes(spec, f"{prefix}/static", sm.static_hulls),
+                               _add_meshes(spec, f"{prefix}/moving", sm.moving_hulls))
+        sm, static_meshes, moving_meshes = unique[id(obj)]
         per_instance.append(sm)
 
         static = spec.worldbody.add_body(name=f"static_{i}", pos=pose[:3].tolist(), quat=yaw_quat(pose[3]).tolist())
         com, inertia = _box_inertia(sm.static_mass, sm.static_hulls)
         static.explicitinertial = True
         static.mass, static.ipos, static.inertia = sm.static_mass, com.tolist(), inertia.tolist()
-        _add_geoms(spec, static, [_mesh_name(spec, f"o{u}_s{k}", h) for k, h in enumerate(sm.static_hulls)],
-                   sm.contact_friction)
+        _add_geoms(static, static_meshes, sm.contact_friction)
 
         frame = sm.joint_frame
         quat = np.zeros(4)
@@ -165,19 +170,17 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
             solref_limit=list(limit_solref(sm, config.timestep)),
             solimp_limit=list(LIMIT_SOLIMP),
         )
-        _add_geoms(spec, moving, [_mesh_name(spec, f"o{u}_m{k}", h) for k, h in enumerate(sm.moving_hulls)],
-                   sm.contact_friction)
+        _add_geoms(moving, moving_meshes, sm.contact_friction)
 
     try:
         model = spec.compile()
     except ValueError as exc:
-        raise BackendError(f"MuJoCo could not compile the scene: {exc}") from exc
+        raise BackendError(f"MuJoCo could not compile the scene: {' '.join(str(exc).split())}") from exc
     n = len(objects)
-    body = lambda prefix: np.array([model.body(f"{prefix}_{i}").id for i in range(n)], dtype=np.int64)  # noqa: E731
     joints = [model.joint(f"joint_{i}") for i in range(n)]
     index = SceneIndex(
-        static_body=body("static"),
-        moving_body=body("moving"),
+        static_body=np.array([model.body(f"static_{i}").id for i in range(n)], dtype=np.int64),
+        moving_body=np.array([model.body(f"moving_{i}").id for i in range(n)], dtype=np.int64),
         joint=np.array([j.id for j in joints], dtype=np.int64),
         qpos_adr=np.array([int(j.qposadr[0]) for j in joints], dtype=np.int64),
         dof_adr=np.array([int(j.dofadr[0]) for j in joints], dtype=np.int64),
