@@ -297,6 +297,18 @@ def test_gravity_follows_the_config():
         assert backend.joint_positions()[0] == pytest.approx(float(expected), rel=0.01, abs=1e-6)
 
 
+@pytest.mark.parametrize("friction", [5.0, 12.0])
+def test_coulomb_friction_against_gravity(friction):
+    """A 1 kg drawer on a vertical slide: gravity (9.81 N) beats 5 N of friction and loses to 12 N."""
+    obj = make_object("prismatic", PhysicsSpec(joint_friction=friction), tilt=np.pi / 2)
+    backend = built([obj], [[0, 0, 1, 0]], SimConfig(gravity=True))
+    for _ in range(4):
+        backend.step()
+    m, c = obj.physics.movable_link_mass, obj.physics.prismatic_damping
+    expected = max(float(analytic_q(0.0, m * 9.81 - friction, m, c, np.array(0.2))), 0.0)
+    assert backend.joint_positions()[0] == pytest.approx(expected, rel=0.01, abs=1e-6)
+
+
 def test_joint_limits_hold():
     obj = make_object("prismatic")
     backend = built([obj], [[0, 0, 0, 0]])
