@@ -1,10 +1,94 @@
-"""CLI: evaluate (placeholder until its issue lands; replaced by the real command)."""
+"""`flexbench eval`: force-space success of a policy on held-out objects, written as results_raw.csv rows."""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
-def evaluate() -> None:
-    """Not implemented yet."""
-    typer.echo("not implemented yet", err=True)
-    raise typer.Exit(2)
+
+class BackendChoice(str, Enum):
+    mujoco = "mujoco"
+    sapien = "sapien"
+    pybullet = "pybullet"
 
 
+def parse_angle(text: str) -> float:
+    """An angle in rad: a number, 'pi', or 'pi/K' / 'K*pi' forms such as pi/2 or 0.5pi."""
+    t = text.strip().lower().replace(" ", "")
+    try:
+        if "pi" not in t:
+            return float(t)
+        head, _, tail = t.partition("pi")
+        factor = float(head.rstrip("*")) if head.rstrip("*") else 1.0
+        divisor = float(tail.lstrip("/")) if tail else 1.0
+        return factor * math.pi / divisor
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not an angle (examples: 3.14, pi, pi/2, 0.5pi)") from None
+
+
+def evaluate(
+    policy: Annotated[str, typer.Option("--policy", help="A training run folder, or 'analytic' (the planner on the true joint).")],
+    backend: Annotated[BackendChoice, typer.Option("--backend", help="Simulator to evaluate in.")] = BackendChoice.mujoco,
+    split: Annotated[str, typer.Option("--split", help="Split of --manifest to evaluate on.")] = "test",
+    manifest: Annotated[str, typer.Option("--manifest", help="Split manifest: a bundled name or a YAML file.")] = "default",
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Episodes per object per seed.")] = 20,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Independent seeds (mean and std over them).")] = 10,
+    yaw_range: Annotated[str, typer.Option("--yaw-range", help="Object yaw uniform in (-YAW, YAW), rad (pi, pi/2, 0.3 ...).")] = "pi",
+    out: Annotated[Path, typer.Option("--out", help="Folder for results_raw.csv (rows merged into an existing file).")] = Path("results"),
+) -> None:
+    """Success per object and per category (mean and std over seeds), no robot.
+
+    Exit codes: 0 done, 2 bad input (unknown policy, split, backend, or a policy file that does not match its run card)."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    import flexbench
+    from flexbench.backends import BackendError
+    from flexbench.evaluation.eval import EvalConfig, evaluate_policy, result_rows
+    from flexbench.evaluation.results import RESULTS_FILE, write_results
+    from flexbench.learn.policy import NetworkPolicy, PolicyError, load_policy
+    from flexbench.learn.run import RunError, git_commit, hardware, read_card
+    from flexbench.objects.mesh import ObjectError
+    from flexbench.objects.loader import load_object
+    from flexbench.objects.splits import SplitError, load_split
+
+    console = Console(stderr=True)
+    angle = parse_angle(yaw_range)
+    try:
+        pol = load_policy(policy)
+        card = read_card(Path(policy)) if isinstance(pol, NetworkPolicy) else None
+        entries = load_split(manifest, split)
+        objects = [load_object(e.path, target_link=e.link, joint_type=e.joint_type, scale=e.scale) for e in entries]
+    except (PolicyError, RunError, SplitError, ObjectError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    config = EvalConfig(backend=backend.value, trials=trials, seeds=seeds, yaw_range=angle)
+    total = sum(trials * seeds for o in objects if pol.joint in (None, o.joint_type))
+    if total == 0:
+        typer.echo(f"error: split {split!r} has no {pol.joint} objects for this policy", err=True)
+        raise typer.Exit(2)
+    try:
+        with Progress(console=console, transient=True) as progress:
+            task = progress.add_task(f"eval on {backend.value}", total=total)
+            run = evaluate_policy(pol, objects, config, progress=lambda n: progress.advance(task, n),
+                                  categories=[e.category for e in entries])
+    except BackendError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    method = "flex" if card is not None else "analytic"
+    rows = result_rows(run, card, method, backend.value, split, hardware(), flexbench.__version__, git_commit())
+    path = write_results(out / RESULTS_FILE, rows)
+
+    for by in ("object", "category"):
+        table = Table(title=f"{method} on {backend.value}, split {split}: success per {by} ({seeds} seeds x {trials} trials, yaw +-{angle:.2f})")
+        for col in (by, "joint", "success mean", "std", "episodes"):
+            table.add_column(col, justify="left" if col in (by, "joint") else "right")
+        for name, joint, mean, std, n in run.table(by):
+            table.add_row(name, joint, f"{mean:.3f}", "-" if math.isnan(std) else f"{std:.3f}", str(n))
+        Console().print(table)
+    console.print(f"wrote {len(rows)} rows to {path}")
