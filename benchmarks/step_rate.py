@@ -1,6 +1,6 @@
 """Step rate of flexbench's step path against each backend's bare simulator loop, same model, same run.
 
-    .venv/bin/python benchmarks/step_rate.py [--instances 1,64] [--steps 1000] [--rounds 3]
+    .venv/bin/python benchmarks/step_rate.py [--instances 1,64] [--steps 1000] [--rounds 5] [--backends mujoco]
 
 Per installed backend and instance count N: control steps/s of apply_force + step + the three reads through
 flexbench, and of the backend package's `bare_step_rate` (the simulator's own API, no flexbench code) on the
@@ -77,7 +77,8 @@ def main() -> int:
     parser.add_argument("--instances", default="1,64", help="comma-separated instance counts")
     parser.add_argument("--steps", type=int, default=1000, help="timed control steps per loop and round at N=1 "
                         "(divided by sqrt(N) for larger scenes)")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each loop counts")
+    parser.add_argument("--backends", default="", help="comma-separated backends (default: every installed one)")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds; the best of each loop counts")
     args = parser.parse_args()
     console = Console(width=None if sys.stdout.isatty() else 160)
     try:
@@ -92,13 +93,20 @@ def main() -> int:
     except (SplitError, ObjectError) as exc:
         console.print(f"[red]{exc}")
         return 2
+    requested = [b for b in args.backends.split(",") if b]
     backends = []
-    for name in available_backends():
+    for name in requested or available_backends():
         try:
             load_backend(name)
             backends.append(name)
         except BackendError as exc:
+            if requested:
+                console.print(f"[red]{exc}")
+                return 2
             Console(stderr=True).print(f"[yellow]skipping {name}: {exc}")
+    if not backends:
+        console.print("[red]no installed backend")
+        return 2
 
     table = Table(title="Control steps/s: flexbench step path vs the bare simulator loop (same model, same run)")
     for column in ("backend", "N", "flexbench steps/s", "bare steps/s", "instance-steps/s", "ratio"):
