@@ -10,8 +10,8 @@ Choices (documented because they differ from PyBullet's defaults):
   inertia about it (`changeDynamics(localInertiaDiagonal=...)`; createMultiBody would otherwise derive the
   inertia from the shape's bounding box). The base has mass 0, which is how PyBullet welds it.
 - Damping: `changeDynamics(jointDamping=c)` adds -c * qdot to the joint force before every internal step
-  (measured against the analytic 1-DoF solution: viscous, N s/m or N m s/rad). Link linear/angular damping,
-  0.04 by default in PyBullet, is set to 0.
+  (measured against the analytic 1-DoF solution: viscous, N s/m or N m s/rad). The multibody's linear/angular
+  damping, 0.04 by default in PyBullet, is set to 0. Contact friction is `lateralFriction` on both bodies.
 - Joint friction (Coulomb) is the joint's velocity motor with target velocity 0 and maximum force
   `joint_friction`; with friction 0 this is exactly PyBullet's recipe to disable the default motor.
 - Joint limits are PyBullet's hard limit constraint (`jointLowerLimit/jointUpperLimit`; none if a limit is
@@ -103,11 +103,10 @@ def create_instance(client: int, shapes: ShapeCache, model: SimModel, pose: np.n
     )
     if body < 0:
         raise BackendError("PyBullet could not create the instance multibody")
+    # Damping is per multibody; a link's friction is ignored when passed in the same call (PyBullet 3.2.7).
+    pybullet.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=client)
     for link in (-1, TARGET_LINK):
-        pybullet.changeDynamics(
-            body, link, linearDamping=0.0, angularDamping=0.0, lateralFriction=model.contact_friction,
-            physicsClientId=client,
-        )
+        pybullet.changeDynamics(body, link, lateralFriction=model.contact_friction, physicsClientId=client)
         pybullet.setCollisionFilterGroupMask(body, link, OBJECT_GROUP, ROBOT_GROUP, physicsClientId=client)
     pybullet.changeDynamics(
         body, TARGET_LINK, localInertiaDiagonal=inertial.inertia.tolist(), jointDamping=model.damping,
