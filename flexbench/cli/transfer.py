@@ -1,10 +1,92 @@
-"""CLI: transfer (placeholder until its issue lands; replaced by the real command)."""
+"""`flexbench transfer`: evaluate trained policies on every backend; print and plot the transfer matrix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
-def transfer() -> None:
-    """Not implemented yet."""
-    typer.echo("not implemented yet", err=True)
-    raise typer.Exit(2)
 
+def transfer(
+    policy: Annotated[list[str], typer.Option("--policy", help="Training run folder(s), or 'analytic'. Repeat for several.")],
+    backends: Annotated[str, typer.Option("--backends", help="Comma-separated evaluation backends.")] = "mujoco,sapien,pybullet",
+    split: Annotated[str, typer.Option("--split", help="Split of --manifest to evaluate on.")] = "test",
+    manifest: Annotated[str, typer.Option("--manifest", help="Split manifest: a bundled name or a YAML file.")] = "default",
+    partnet_root: Annotated[Path | None, typer.Option("--partnet-root", help="Root of the real PartNet-Mobility dataset.")] = None,
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Episodes per object per seed.")] = 20,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Independent evaluation seeds.")] = 10,
+    yaw_range: Annotated[str, typer.Option("--yaw-range", help="Object yaw uniform in (-YAW, YAW), rad (pi, pi/2 ...).")] = "pi",
+    record: Annotated[Path | None, typer.Option("--record", help="Folder for MCAP recordings of every evaluation episode (one file per policy and backend).")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for results_raw.csv and transfer_matrix.png.")] = Path("results"),
+) -> None:
+    """Train on A, evaluate on B: success of each policy on every backend, as results_raw.csv rows and a heat map.
 
+    Exit codes: 0 done, 2 bad input (unknown backend, policy, split)."""
+    import math
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    import flexbench
+    from flexbench.backends import BackendError, available_backends
+    from flexbench.cli.evaluate import parse_angle
+    from flexbench.evaluation.eval import EvalConfig
+    from flexbench.evaluation.results import RESULTS_FILE, write_results
+    from flexbench.learn.policy import PolicyError, load_policy
+    from flexbench.learn.run import RunError, git_commit, hardware
+    from flexbench.objects.mesh import ObjectError
+    from flexbench.objects.splits import SplitError, load_split, load_split_objects
+    from flexbench.transfer import evaluate_everywhere, save_matrix_png, transfer_matrix
+
+    names = [b.strip() for b in backends.split(",") if b.strip()]
+    unknown = [b for b in names if b not in available_backends()]
+    if not names or unknown:
+        typer.echo(f"error: --backends: unknown backend(s) {unknown or names}; installed: {', '.join(available_backends())}", err=True)
+        raise typer.Exit(2)
+    try:
+        policies = {p: load_policy(p) for p in policy}
+        entries = load_split(manifest, split, partnet_root)
+        objects = load_split_objects(manifest, split, partnet_root)
+    except (PolicyError, RunError, SplitError, ObjectError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    categories = [e.category for e in entries]
+    config = EvalConfig(trials=trials, seeds=seeds, yaw_range=parse_angle(yaw_range))
+    provenance = (hardware(), flexbench.__version__, git_commit())
+    total = sum(len(names) * trials * seeds * sum(p.joint in (None, o.joint_type) for o in objects) for p in policies.values())
+
+    def recorder_for(source: str):
+        def make(backend: str):
+            from flexbench.recording import McapRecorder
+
+            record.mkdir(parents=True, exist_ok=True)
+            stem = Path(source).name or source
+            return McapRecorder(record / f"{stem}_on_{backend}.mcap", run_meta={"policy": source, "backend": backend,
+                                                                                  "split": split, "seeds": seeds, "trials": trials})
+        return make if record is not None else None
+
+    rows = []
+    console = Console(stderr=True)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    try:
+        with Progress(*columns, console=console, transient=True) as progress:
+            task = progress.add_task("transfer episodes", total=total)
+            for source in policies:
+                rows += evaluate_everywhere(source, objects, categories, names, config, split, provenance,
+                                            progress=lambda n: progress.advance(task, n), recorder_for=recorder_for(source))
+    except BackendError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    path = write_results(out / RESULTS_FILE, rows)
+    matrix = transfer_matrix(rows)
+    table = Table(title=f"transfer matrix: success on split {split!r} ({seeds} seeds x {trials} trials per object)")
+    table.add_column("trained on \\ evaluated on")
+    for c in matrix.cols:
+        table.add_column(c, justify="right")
+    for label, cells in zip(matrix.rows, matrix.cells):
+        table.add_row(label, *("-" if math.isnan(v) else f"{v:.3f}" for v in cells))
+    Console().print(table)
+    save_matrix_png(matrix, out / "transfer_matrix.png")
+    console.print(f"wrote {len(rows)} rows to {path} and {out / 'transfer_matrix.png'}")

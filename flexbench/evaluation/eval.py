@@ -78,10 +78,12 @@ def evaluate_policy(
     backend: Callable[[], Backend] | None = None,
     progress: Callable[[int], None] | None = None,
     categories: list[str] | None = None,
+    recorder: object | None = None,
 ) -> EvalRun:
     """Run `config.seeds` x `config.trials` episodes on every object whose joint type the policy handles.
     `backend` builds a fresh backend per scene (default: the registered `config.backend`); `progress(n)` is
-    called after each seed of each scene with the number of episodes done; `categories` override the objects'."""
+    called after each seed of each scene with the number of episodes done; `categories` override the objects';
+    `recorder` (an McapRecorder) receives every episode."""
     run = EvalRun(objects, categories if categories is not None else [o.category for o in objects])
     for joint in ("prismatic", "revolute"):
         if policy.joint not in (None, joint):
@@ -95,6 +97,7 @@ def evaluate_policy(
                             yaw_range=(-config.yaw_range, config.yaw_range), gravity=config.gravity)
         env = ForceSpaceEnv([objects[i] for i in chosen], env_cfg,
                             backend() if backend is not None else config.backend, slot_objects=slot_objects)
+        env.recorder = recorder
         try:
             run.sim_version = env.backend.simulator_version()
             for s in range(config.seeds):

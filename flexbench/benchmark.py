@@ -1,0 +1,121 @@
+"""`flexbench benchmark`: the whole pipeline end to end on the bundled objects, into one output folder.
+
+Train a prismatic and a revolute force policy (per training backend and seed), evaluate every policy and the
+`analytic` baseline on every evaluation backend with the test objects' yaw uniform in (-pi, pi), record the
+evaluation episodes to MCAP, then write results_raw.csv, the transfer matrix and the leaderboard:
+
+    OUT/train/<backend>_<joint>_s<seed>/     run folders (run card, policy, learning curve CSV + PNG)
+    OUT/recordings/<policy>_on_<backend>.mcap
+    OUT/results/results_raw.csv
+    OUT/leaderboard/leaderboard.csv, .md, .png, transfer_matrix.png
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from flexbench.evaluation.eval import EvalConfig
+from flexbench.evaluation.results import RESULTS_FILE, ResultRow, read_results, write_results
+
+
+@dataclass
+class BenchmarkConfig:
+    """What `flexbench benchmark` runs; `quick()` is the smaller variant for a smoke test."""
+
+    train_backends: tuple[str, ...] = ("mujoco",)
+    eval_backends: tuple[str, ...] = ("mujoco", "sapien", "pybullet")
+    joints: tuple[str, ...] = ("prismatic", "revolute")
+    seeds: int = 1
+    manifest: str = "default"
+    train_split: str = "train"
+    test_split: str = "test"
+    trials: int = 10
+    eval_seeds: int = 3
+    max_train_steps: int = 400_000
+    max_train_time_s: float = 240.0
+    record: bool = True
+    baseline: bool = True
+
+    def quick(self) -> BenchmarkConfig:
+        return dataclasses.replace(self, trials=4, eval_seeds=1, max_train_time_s=60.0)
+
+
+@dataclass
+class TrainedPolicy:
+    run_dir: Path
+    backend: str
+    joint: str
+    seed: int
+    converged: bool
+    env_steps: int
+    wall_time_s: float
+    chi: float
+
+
+def run_benchmark(
+    config: BenchmarkConfig,
+    out: Path,
+    on_train: Callable[[str, dict[str, float]], None] | None = None,
+    on_episodes: Callable[[int], None] | None = None,
+) -> tuple[list[TrainedPolicy], list[ResultRow]]:
+    """Run the pipeline into `out`; finished training runs are reused, so an interrupted benchmark resumes."""
+    import flexbench
+    from flexbench.envs.force_space import EnvConfig
+    from flexbench.learn.run import git_commit, hardware, read_card
+    from flexbench.learn.train import TrainConfig, Trainer
+    from flexbench.leaderboard import build
+    from flexbench.objects.splits import load_split, load_split_objects
+    from flexbench.recording import McapRecorder
+    from flexbench.transfer import evaluate_everywhere
+
+    out.mkdir(parents=True, exist_ok=True)
+    entries = load_split(config.manifest, config.test_split)
+    test_objects = load_split_objects(config.manifest, config.test_split)
+    categories = [e.category for e in entries]
+    trained: list[TrainedPolicy] = []
+    for backend in config.train_backends:
+        for joint in config.joints:
+            for seed in range(config.seeds):
+                run_dir = out / "train" / f"{backend}_{joint}_s{seed}"
+                if not (run_dir / "policy.pt").is_file() or read_card(run_dir).get("status") == "running":
+                    tc = TrainConfig(backend=backend, seed=seed, objects=f"{config.manifest}:{config.train_split}",
+                                     max_steps=config.max_train_steps, max_time_s=config.max_train_time_s,
+                                     env=EnvConfig(joint=joint))
+                    label = f"train {joint} on {backend} (seed {seed})"
+                    progress = (lambda row, label=label: on_train(label, row)) if on_train is not None else None
+                    Trainer(tc, run_dir, resume=(run_dir / "run_card.json").exists(), progress=progress).run()
+                card = read_card(run_dir)
+                trained.append(TrainedPolicy(run_dir, backend, joint, seed, bool(card.get("converged")),
+                                             int(card.get("env_steps", 0)), float(card.get("wall_time_s", 0.0)),
+                                             float(card.get("chi_last_100") or float("nan"))))
+
+    provenance = (hardware(), flexbench.__version__, git_commit())
+    eval_config = EvalConfig(trials=config.trials, seeds=config.eval_seeds)
+    sources = [str(t.run_dir) for t in trained] + (["analytic"] if config.baseline else [])
+    rows: list[ResultRow] = []
+    for source in sources:
+        stem = Path(source).name
+
+        def recorder_for(backend: str, stem: str = stem) -> McapRecorder:
+            (out / "recordings").mkdir(exist_ok=True)
+            return McapRecorder(out / "recordings" / f"{stem}_on_{backend}.mcap",
+                                run_meta={"policy": stem, "backend": backend, "benchmark": dataclasses.asdict(config)})
+
+        rows += evaluate_everywhere(source, test_objects, categories, config.eval_backends, eval_config,
+                                    config.test_split, provenance, progress=on_episodes,
+                                    recorder_for=recorder_for if config.record else None)
+    write_results(out / "results" / RESULTS_FILE, rows)
+    rows = read_results(out / "results" / RESULTS_FILE)
+    build([out / "results"], out / "leaderboard")
+    return trained, rows
+
+
+def episodes_total(config: BenchmarkConfig, test_joints: list[str]) -> int:
+    """How many evaluation episodes `run_benchmark` will run (for a progress bar)."""
+    per_policy = len(config.eval_backends) * config.trials * config.eval_seeds
+    n_policies = len(config.train_backends) * config.seeds
+    flex = sum(n_policies * per_policy * test_joints.count(j) for j in config.joints)
+    return flex + (per_policy * len(test_joints) if config.baseline else 0)

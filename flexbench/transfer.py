@@ -1,0 +1,78 @@
+"""Cross-simulator transfer: evaluate trained policies on every backend and tabulate train x eval success.
+
+The matrix is a pivot of results_raw.csv rows: a row per training backend (and joint type), a column per
+evaluation backend, each cell the episode-weighted success over all objects and seeds of that condition.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+from flexbench.evaluation.eval import EvalConfig, evaluate_policy, result_rows
+from flexbench.evaluation.results import ResultRow
+from flexbench.objects.model import ArticulatedObject
+
+
+@dataclass(frozen=True)
+class TransferMatrix:
+    """Success of each trained policy (row label: training backend and joint) on each evaluation backend."""
+
+    rows: list[str]
+    cols: list[str]
+    cells: list[list[float]]
+
+
+def evaluate_everywhere(
+    policy_source: str,
+    objects: Sequence[ArticulatedObject],
+    categories: Sequence[str],
+    backends: Sequence[str],
+    config: EvalConfig,
+    split: str,
+    provenance: tuple[str, str, str],
+    progress: Callable[[int], None] | None = None,
+    recorder_for: Callable[[str], object] | None = None,
+) -> list[ResultRow]:
+    """results_raw rows of one policy evaluated on every backend. `provenance` is (hardware, version, commit);
+    `recorder_for(backend)` may return an McapRecorder that receives every evaluation episode on that backend."""
+    from flexbench.learn.policy import NetworkPolicy, load_policy
+    from flexbench.learn.run import read_card
+
+    policy = load_policy(policy_source)
+    card = read_card(Path(policy_source)) if isinstance(policy, NetworkPolicy) else None
+    method = "flex" if card is not None else "analytic"
+    rows: list[ResultRow] = []
+    for name in backends:
+        recorder = recorder_for(name) if recorder_for is not None else None
+        try:
+            run = evaluate_policy(policy, list(objects), EvalConfig(**{**config.__dict__, "backend": name}),
+                                  progress=progress, categories=list(categories), recorder=recorder)
+        finally:
+            if recorder is not None:
+                recorder.close()
+        rows.extend(result_rows(run, card, method, name, split, *provenance))
+    return rows
+
+
+def transfer_matrix(rows: Sequence[ResultRow]) -> TransferMatrix:
+    """Pivot result rows into train-backend x eval-backend success (episode-weighted over objects and seeds)."""
+    num: dict[tuple[str, str], float] = defaultdict(float)
+    den: dict[tuple[str, str], float] = defaultdict(float)
+    for r in rows:
+        label = f"{r.method}:{r.train_backend} ({r.joint_type})" if r.method != "flex" else f"{r.train_backend} ({r.joint_type})"
+        num[(label, r.eval_backend)] += r.success_rate * r.n_episodes
+        den[(label, r.eval_backend)] += r.n_episodes
+    labels = sorted({k[0] for k in den})
+    cols = sorted({k[1] for k in den})
+    cells = [[num[(t, e)] / den[(t, e)] if den.get((t, e)) else float("nan") for e in cols] for t in labels]
+    return TransferMatrix(labels, cols, cells)
+
+
+def save_matrix_png(matrix: TransferMatrix, path: Path) -> None:
+    """Heat map of the transfer matrix (shared plotting with the leaderboard)."""
+    from flexbench.leaderboard import plot_matrix
+
+    plot_matrix(matrix.rows, matrix.cols, matrix.cells, path, "cross-simulator transfer: force-space success")
