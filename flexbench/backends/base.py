@@ -57,6 +57,7 @@ class Backend(ABC):
         self.config = config or SimConfig()
         self.objects: list[ArticulatedObject] = []
         self._link_radius = np.zeros(0)
+        self._point_limit2 = np.zeros(0)
 
     # ---- construction -------------------------------------------------------------------------------------
     @staticmethod
@@ -82,6 +83,7 @@ class Backend(ABC):
             box = link.aabb()
             radius.append(0.0 if box is None else float(np.linalg.norm(np.maximum(np.abs(box[0]), np.abs(box[1])))))
         self._link_radius = np.asarray(radius)
+        self._point_limit2 = (self._link_radius + POINT_MARGIN) ** 2
         self._build(self.objects, poses)
 
     @abstractmethod
@@ -123,19 +125,23 @@ class Backend(ABC):
             raise BackendError(
                 f"forces and points must have shape ({self.num_instances}, 3); got {forces.shape} and {points.shape}"
             )
-        if not (np.isfinite(forces).all() and np.isfinite(points).all()):
-            bad = np.flatnonzero(~(np.isfinite(forces).all(1) & np.isfinite(points).all(1)))
+        d = points - self.link_poses()[:, :3]
+        # One fused check on the hot path (a NaN point fails `<=`); diagnostics only when it fails.
+        if not ((np.einsum("ij,ij->i", d, d) <= self._point_limit2).all() and np.isfinite(forces).all()):
+            self._raise_bad_force(forces, points)
+        self._apply_force(forces, points)
+
+    def _raise_bad_force(self, forces: np.ndarray, points: np.ndarray) -> None:
+        bad = np.flatnonzero(~(np.isfinite(forces).all(1) & np.isfinite(points).all(1)))
+        if bad.size:
             raise BackendError(f"non-finite force or point for instance(s) {bad.tolist()}")
         dist = np.linalg.norm(points - self.link_poses()[:, :3], axis=1)
-        far = dist > self._link_radius + POINT_MARGIN
-        if far.any():
-            i = int(np.flatnonzero(far)[0])
-            raise BackendError(
-                f"application point {points[i].tolist()} of instance {i} is {dist[i]:.3f} m from target link "
-                f"{self.objects[i].target_link!r} of {self.objects[i].name}; its bounding radius is "
-                f"{self._link_radius[i]:.3f} m"
-            )
-        self._apply_force(forces, points)
+        i = int(np.argmax(dist - self._link_radius))
+        raise BackendError(
+            f"application point {points[i].tolist()} of instance {i} is {dist[i]:.3f} m from target link "
+            f"{self.objects[i].target_link!r} of {self.objects[i].name}; its bounding radius is "
+            f"{self._link_radius[i]:.3f} m (margin {POINT_MARGIN} m)"
+        )
 
     @abstractmethod
     def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None: ...
