@@ -12,6 +12,11 @@ State (paper layout, world frame): prismatic [h_p, p_t - p_0], revolute [h_r, v_
 the ground-truth axis to the force point. With `frame="axis"` the state is rotated into the axis frame of
 `flexbench.envs.frames` and the action is a force in that frame, rotated back before it is applied.
 
+chi, the convergence measure, is the episode mean of sign(dq) cos(theta(F_t, dx_t)): DESIGN.md's cos(theta(a, dx))
+signed by the joint's motion, as the paper's reward is. Unsigned, pushing a drawer shut would count as +1 (the
+point moves along the force); signed, it is -1, a random policy scores about 0, and for a prismatic joint chi_t is
+exactly cos(F, opening direction), "the fraction of force applied in the right direction".
+
 The step path works on preallocated arrays with the slot axis first; `step` never resets: the caller resets the
 slots it wants (`reset_slots`), so wrappers choose their own auto-reset semantics.
 """
@@ -193,7 +198,7 @@ class ForceSpaceEnv:
         self.action = np.zeros((N, 3))  # the applied force in the state frame (clipped)
         self.force = np.zeros((N, 3))  # the applied force in the world
         self.reward = np.zeros(N)
-        self.cos = np.zeros(N)
+        self.cos = np.zeros(N)  # sign(dq) cos(theta(F, dx)): the step's term of chi
         self.terminated = np.zeros(N, dtype=bool)
         self.truncated = np.zeros(N, dtype=bool)
         self.log = EpisodeLog()
@@ -311,7 +316,7 @@ class ForceSpaceEnv:
         fnorm = np.linalg.norm(self.force, axis=1)
         along = np.einsum("ni,ni->n", self.force, dx) / np.maximum(fnorm, _TINY)
         np.divide(along, np.maximum(np.linalg.norm(dx, axis=1), _TINY), out=self.cos)
-        self.cos *= self.running
+        self.cos *= np.sign(dq) * self.running
         was_success = self.success
         success = (q_new - self.lower) >= cfg.success_fraction * (self.upper - self.lower)
         if cfg.reward == "paper":
