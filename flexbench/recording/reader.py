@@ -149,8 +149,8 @@ class McapFile:
             self.close()
             raise DatasetError(f"{self.path}: not an MCAP file (it does not start with the MCAP magic bytes)")
         try:
-            self.header = parse_record(self.path, Header, self._read_record(len(MAGIC), Opcode.HEADER), len(MAGIC))
             self.summary = self._read_summary()
+            self.header = parse_record(self.path, Header, self._read_record(len(MAGIC), Opcode.HEADER), len(MAGIC))
         except DatasetError:
             self.close()
             raise

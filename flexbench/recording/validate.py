@@ -49,7 +49,7 @@ def validate(path: str | Path) -> list[str]:
                 except DatasetError as exc:
                     problems.append(str(exc).removeprefix(f"{path}: "))
         problems += _check_episode_table(infos)
-        counts = _count_messages(file)
+        counts = _count_messages(path, file, problems)
         stated = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
         for channel_id in set(counts) | set(stated):
             topic = summary.channels[channel_id].topic if channel_id in summary.channels else f"channel {channel_id}"
@@ -78,10 +78,16 @@ def _check_episode_table(infos: list[EpisodeInfo]) -> list[str]:
     return problems
 
 
-def _count_messages(file: McapFile) -> dict[int, int]:
+def _count_messages(path: Path, file: McapFile, problems: list[str]) -> dict[int, int]:
+    """Messages per channel over every readable chunk; an unreadable chunk is a problem."""
     counts: dict[int, int] = {}
     for chunk in file.summary.chunk_indexes:
-        for message in file.chunk_messages(chunk):
+        try:
+            messages = file.chunk_messages(chunk)
+        except DatasetError as exc:
+            problems.append(str(exc).removeprefix(f"{path}: "))
+            continue
+        for message in messages:
             counts[message.channel_id] = counts.get(message.channel_id, 0) + 1
     return counts
 
@@ -91,8 +97,8 @@ def _check_episode(path: Path, file: McapFile, info: EpisodeInfo, step_channel: 
     where = f"episode {info.meta.index}"
     chunks = [c for c in file.summary.chunk_indexes
               if c.message_start_time <= info.end_time_ns and c.message_end_time >= info.start_time_ns]
-    messages = [m for c in chunks for m in file.chunk_messages(c)]
     try:
+        messages = [m for c in chunks for m in file.chunk_messages(c)]
         arrays = episode_arrays(path, info, messages, step_channel)
     except DatasetError as exc:
         return [str(exc).removeprefix(f"{path}: ")]
