@@ -28,6 +28,7 @@ class BenchmarkConfig:
     train_backends: tuple[str, ...] = ("mujoco",)
     eval_backends: tuple[str, ...] = ("mujoco", "sapien", "pybullet")
     joints: tuple[str, ...] = ("prismatic", "revolute")
+    frames: tuple[str, ...] = ("axis",)  # state frames to train: "axis" (flexbench) and/or "world" (the paper)
     seeds: int = 1
     manifest: str = "default"
     train_split: str = "train"
@@ -76,21 +77,21 @@ def run_benchmark(
     test_objects = load_split_objects(config.manifest, config.test_split)
     categories = [e.category for e in entries]
     trained: list[TrainedPolicy] = []
-    for backend in config.train_backends:
-        for joint in config.joints:
-            for seed in range(config.seeds):
-                run_dir = out / "train" / f"{backend}_{joint}_s{seed}"
-                if not (run_dir / "policy.pt").is_file() or read_card(run_dir).get("status") == "running":
-                    tc = TrainConfig(backend=backend, seed=seed, objects=f"{config.manifest}:{config.train_split}",
-                                     max_steps=config.max_train_steps, max_time_s=config.max_train_time_s,
-                                     env=EnvConfig(joint=joint))
-                    label = f"train {joint} on {backend} (seed {seed})"
-                    progress = (lambda row, label=label: on_train(label, row)) if on_train is not None else None
-                    Trainer(tc, run_dir, resume=(run_dir / "run_card.json").exists(), progress=progress).run()
-                card = read_card(run_dir)
-                trained.append(TrainedPolicy(run_dir, backend, joint, seed, bool(card.get("converged")),
-                                             int(card.get("env_steps", 0)), float(card.get("wall_time_s", 0.0)),
-                                             float(card.get("chi_last_100") or float("nan"))))
+    jobs = [(b, j, f, s) for b in config.train_backends for j in config.joints for f in config.frames
+            for s in range(config.seeds)]
+    for backend, joint, frame, seed in jobs:
+        run_dir = out / "train" / (f"{backend}_{joint}_s{seed}" if frame == "axis" else f"{backend}_{joint}_{frame}_s{seed}")
+        if not (run_dir / "policy.pt").is_file() or read_card(run_dir).get("status") == "running":
+            tc = TrainConfig(backend=backend, seed=seed, objects=f"{config.manifest}:{config.train_split}",
+                             max_steps=config.max_train_steps, max_time_s=config.max_train_time_s,
+                             env=EnvConfig(joint=joint, frame=frame))
+            label = f"train {joint} ({frame} frame) on {backend}, seed {seed}"
+            progress = (lambda row, label=label: on_train(label, row)) if on_train is not None else None
+            Trainer(tc, run_dir, resume=(run_dir / "run_card.json").exists(), progress=progress).run()
+        card = read_card(run_dir)
+        trained.append(TrainedPolicy(run_dir, backend, joint, seed, bool(card.get("converged")),
+                                     int(card.get("env_steps", 0)), float(card.get("wall_time_s", 0.0)),
+                                     float(card.get("chi_last_100") or float("nan"))))
 
     provenance = (hardware(), flexbench.__version__, git_commit())
     eval_config = EvalConfig(trials=config.trials, seeds=config.eval_seeds)

@@ -43,7 +43,7 @@ def evaluate_everywhere(
 
     policy = load_policy(policy_source)
     card = read_card(Path(policy_source)) if isinstance(policy, NetworkPolicy) else None
-    method = "flex" if card is not None else "analytic"
+    method = policy_method(card)
     rows: list[ResultRow] = []
     for name in backends:
         recorder = recorder_for(name) if recorder_for is not None else None
@@ -57,12 +57,21 @@ def evaluate_everywhere(
     return rows
 
 
+def policy_method(card: dict | None) -> str:
+    """Method name of a policy in results: `flex` (axis-aligned state frame, flexbench's default), `flex-world`
+    (the paper's world-frame state), or `analytic` (the planner on the true joint, no run card)."""
+    if card is None:
+        return "analytic"
+    frame = card.get("env", {}).get("frame", "axis")
+    return "flex" if frame == "axis" else f"flex-{frame}"
+
+
 def transfer_matrix(rows: Sequence[ResultRow]) -> TransferMatrix:
     """Pivot result rows into train-backend x eval-backend success (episode-weighted over objects and seeds)."""
     num: dict[tuple[str, str], float] = defaultdict(float)
     den: dict[tuple[str, str], float] = defaultdict(float)
     for r in rows:
-        label = f"{r.method}:{r.train_backend} ({r.joint_type})" if r.method != "flex" else f"{r.train_backend} ({r.joint_type})"
+        label = f"{r.method} {r.train_backend} ({r.joint_type})".replace(" none", "")
         num[(label, r.eval_backend)] += r.success_rate * r.n_episodes
         den[(label, r.eval_backend)] += r.n_episodes
     labels = sorted({k[0] for k in den})

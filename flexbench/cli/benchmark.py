@@ -13,6 +13,7 @@ def benchmark(
     quick: Annotated[bool, typer.Option("--quick", help="A smaller run: fewer evaluation trials and seeds, shorter training cap.")] = False,
     train_backends: Annotated[str, typer.Option("--train-backends", help="Comma-separated training backends.")] = "mujoco",
     eval_backends: Annotated[str, typer.Option("--eval-backends", help="Comma-separated evaluation backends.")] = "mujoco,sapien,pybullet",
+    frames: Annotated[str, typer.Option("--frames", help="State frames to train, comma-separated: axis (flexbench) and/or world (the paper).")] = "axis",
     seeds: Annotated[int, typer.Option("--seeds", min=1, help="Training seeds per backend and joint type.")] = 1,
     trials: Annotated[int | None, typer.Option("--trials", min=1, help="Evaluation episodes per object per seed.")] = None,
     eval_seeds: Annotated[int | None, typer.Option("--eval-seeds", min=1, help="Evaluation seeds per policy and backend.")] = None,
@@ -49,7 +50,11 @@ def benchmark(
         return chosen
 
     config = BenchmarkConfig(train_backends=names(train_backends, "--train-backends"),
-                             eval_backends=names(eval_backends, "--eval-backends"), seeds=seeds, record=record)
+                             eval_backends=names(eval_backends, "--eval-backends"), seeds=seeds, record=record,
+                             frames=tuple(f.strip() for f in frames.split(",") if f.strip()))
+    if not config.frames or set(config.frames) - {"axis", "world"}:
+        typer.echo(f"error: --frames: expected axis and/or world, got {frames!r}", err=True)
+        raise typer.Exit(2)
     if quick:
         config = config.quick()
     config = dataclasses.replace(config, trials=trials or config.trials, eval_seeds=eval_seeds or config.eval_seeds)

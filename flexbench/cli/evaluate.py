@@ -51,6 +51,7 @@ def evaluate(
     from flexbench.backends import BackendError
     from flexbench.evaluation.eval import EvalConfig, evaluate_policy, result_rows
     from flexbench.evaluation.results import RESULTS_FILE, write_results
+    from flexbench.transfer import policy_method
     from flexbench.learn.policy import NetworkPolicy, PolicyError, load_policy
     from flexbench.learn.run import RunError, git_commit, hardware, read_card
     from flexbench.objects.mesh import ObjectError
@@ -80,7 +81,7 @@ def evaluate(
     except BackendError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    method = "flex" if card is not None else "analytic"
+    method = policy_method(card)
     rows = result_rows(run, card, method, backend.value, split, hardware(), flexbench.__version__, git_commit())
     path = write_results(out / RESULTS_FILE, rows)
 
