@@ -252,3 +252,89 @@ def test_info_and_validate_commands(synthetic, tmp_path):
     assert "10 episodes" in result.output and "flexbench.Step" in result.output and "config.json" in result.output
     result = runner.invoke(app, ["dataset", "validate", str(path)])
     assert result.exit_code == 0 and "valid" in result.output
+
+
+class CapturingRecorder(McapRecorder):
+    """A recorder that also keeps what the env handed it, to compare with what the file gives back."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.open: dict[int, dict] = {}
+        self.done: dict[int, dict] = {}
+
+    def begin_episode(self, instance, meta) -> None:
+        super().begin_episode(instance, meta)
+        self.open[instance] = {"meta": meta, "instance": instance, "rows": []}
+
+    def log_step(self, t, state, force, point, reward, q, qd, link_pose, success, active) -> None:
+        super().log_step(t, state, force, point, reward, q, qd, link_pose, success, active)
+        rows = {"t": np.broadcast_to(t, state.shape[:1]), "state": state, "force": force, "point": point,
+                "reward": reward, "q": q, "qd": qd, "link_pose": link_pose, "success": success, "active": active}
+        for instance, ep in self.open.items():
+            ep["rows"].append({k: np.array(v[instance]) for k, v in rows.items()})
+
+    def end_episode(self, instance, success, chi) -> None:
+        super().end_episode(instance, success, chi)
+        ep = self.open.pop(instance)
+        self.done[ep["meta"].index] = {"meta": ep["meta"], "instance": instance, "succeeded": success, "chi": chi,
+                                       **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS}}
+
+
+@pytest.fixture(scope="module")
+def test_objects():
+    from flexbench.objects.splits import load_split_objects
+
+    return load_split_objects("default", "test")
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "sapien", "pybullet"])
+def test_real_episodes_round_trip_on_every_backend(backend, test_objects, tmp_path):
+    from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
+    from flexbench.learn.policy import AnalyticPolicy
+
+    path = tmp_path / f"{backend}.mcap"
+    recorder = CapturingRecorder(path, {"backend": backend})
+    try:
+        for joint in ("prismatic", "revolute"):
+            objects = [o for o in test_objects if o.joint_type == joint][:2]
+            env = ForceSpaceEnv(objects, EnvConfig(joint=joint, num_envs=3, episode_steps=40, frame="world"),
+                                backend, seed=1)
+            try:
+                env.recorder = recorder
+                env.episodes_started = len(recorder.done) + len(recorder.open)
+                env.reset(seed=1)
+                policy = AnalyticPolicy(joint, env.config.max_force)
+                while env.running.any():
+                    env.step(policy.act(env.world_state))
+            finally:
+                env.close()
+    finally:
+        recorder.close()
+    assert len(recorder.done) == 6 and validate(path) == []
+    with McapEpisodes(path) as episodes:
+        assert len(episodes) == 6
+        for episode in episodes:
+            want = recorder.done[episode.meta.index]
+            assert_episode_equal(episode, want)
+            assert episode.meta.backend == backend and episode.meta.sim_version.startswith(backend)
+            # the analytic planner opens every joint: success, q rising, the force along the opening direction
+            assert episode.succeeded and episode.success[-1] and episode.chi > 0.9
+            assert episode.q[-1] > episode.q[0] and np.allclose(np.linalg.norm(episode.force, axis=1), 5.0)
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "sapien", "pybullet"])
+def test_record_command_on_every_backend(backend, tmp_path):
+    path = tmp_path / "rec.mcap"
+    result = CliRunner().invoke(app, ["record", "--backend", backend, "--policy", "random", "--episodes", "4",
+                                      "--episode-steps", "15", "--num-envs", "2", "--seed", "3", "--out", str(path)])
+    assert result.exit_code == 0, result.output
+    assert validate(path) == []
+    with McapEpisodes(path) as episodes:
+        assert len(episodes) == 4 and sorted(i.meta.index for i in episodes.infos) == [0, 1, 2, 3]
+        assert {i.meta.joint_type for i in episodes.infos} == {"prismatic", "revolute"}
+        assert all(i.meta.backend == backend and i.length <= 15 for i in episodes.infos)
+        assert episodes.run["policy"] == "random" and json.loads(episodes.run["config"])["record"]["seed"] == 3
+        names = {a.name for a in episodes.file.summary.attachment_indexes}
+        assert "config.json" in names and sum(n.endswith("mobility.urdf") for n in names) == 13
+        forces = np.concatenate([e.force for e in episodes])
+        assert (np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9).all() and forces.std() > 0.5
