@@ -3,7 +3,7 @@
 PY := .venv/bin/python
 STAMP := .venv/.installed
 
-.PHONY: setup test demo clean
+.PHONY: setup test demo clean leaderboard
 
 setup: $(STAMP)
 
@@ -20,3 +20,13 @@ demo: $(STAMP)
 
 clean:
 	rm -rf .venv runs
+
+# The committed leaderboard: a full run (3 seeds; each backend as the training backend; both state frames), then
+# the tables from its raw results. `flexbench leaderboard --results leaderboards/raw --out leaderboards` alone
+# regenerates the tables byte for byte from the committed raw results.
+leaderboard: $(STAMP)
+	.venv/bin/flexbench benchmark --train-backends mujoco,sapien,pybullet --frames axis,world --seeds 3 \
+		--trials 10 --eval-seeds 3 --max-train-time 120 --no-record --out runs/leaderboard
+	mkdir -p leaderboards/raw
+	cp runs/leaderboard/results/results_raw.csv leaderboards/raw/results_raw.csv
+	.venv/bin/flexbench leaderboard --results leaderboards/raw --out leaderboards

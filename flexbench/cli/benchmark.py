@@ -17,6 +17,7 @@ def benchmark(
     seeds: Annotated[int, typer.Option("--seeds", min=1, help="Training seeds per backend and joint type.")] = 1,
     trials: Annotated[int | None, typer.Option("--trials", min=1, help="Evaluation episodes per object per seed.")] = None,
     eval_seeds: Annotated[int | None, typer.Option("--eval-seeds", min=1, help="Evaluation seeds per policy and backend.")] = None,
+    max_train_time: Annotated[float | None, typer.Option("--max-train-time", min=1.0, help="Wall-time cap (s) of each training run.")] = None,
     record: Annotated[bool, typer.Option("--record/--no-record", help="Record every evaluation episode to MCAP.")] = True,
 ) -> None:
     """The whole FLEX pipeline on the bundled objects: train prismatic and revolute policies, evaluate them and the
@@ -57,7 +58,8 @@ def benchmark(
         raise typer.Exit(2)
     if quick:
         config = config.quick()
-    config = dataclasses.replace(config, trials=trials or config.trials, eval_seeds=eval_seeds or config.eval_seeds)
+    config = dataclasses.replace(config, trials=trials or config.trials, eval_seeds=eval_seeds or config.eval_seeds,
+                                 max_train_time_s=max_train_time or config.max_train_time_s)
     console = Console()
     t0 = time.perf_counter()
     try:
