@@ -60,10 +60,14 @@ class PybulletBackend(Backend):
         n = len(models)
         self._axis = np.array([m.axis for m in models]).reshape(n, 3)
         self._revolute = np.array([m.joint_type == "revolute" for m in models], dtype=bool)
-        self._limits = JointLimits.from_models(models, GRAVITY if self.config.gravity else 0.0)
+        self._limits = JointLimits.from_models(
+            models, GRAVITY if self.config.gravity else 0.0, self.config.control_dt, self.config.substeps
+        )
+        self._dp_dq_linear, self._dp_dq_offset = np.zeros((n, 3, 3)), np.zeros((n, 3))
         self._q = np.zeros(n)
         self._qd = np.zeros(n)
         self._pose = np.zeros((n, 7))
+        self._xyzw = np.zeros((n, 4))
         self._force = np.zeros((n, 3))
         self._point = np.zeros((n, 3))
 
@@ -80,19 +84,21 @@ class PybulletBackend(Backend):
             shapes = ShapeCache(self._client, Path(scratch))
             self._bodies = [create_instance(self._client, shapes, m, pose) for m, pose in zip(models, poses)]
         self._allocate(models)
-        self._refresh(range(len(self._bodies)))
+        self._refresh()
+        self._refresh_axes()
 
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
         for i, pose in zip(ids.tolist(), poses):
             pybullet.resetBasePositionAndOrientation(
                 self._bodies[i], pose[:3].tolist(), yaw_quat_xyzw(pose[3]), physicsClientId=self._client
             )
-        self._refresh(ids.tolist())
+        self._refresh()
+        self._refresh_axes()
 
     def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
         for i, qi, qdi in zip(ids.tolist(), q.tolist(), qd.tolist()):
             pybullet.resetJointState(self._bodies[i], TARGET_LINK, qi, qdi, physicsClientId=self._client)
-        self._refresh(ids.tolist())
+        self._refresh()
 
     def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
         self._force[:] = forces
@@ -100,15 +106,14 @@ class PybulletBackend(Backend):
 
     def step(self) -> None:
         """Advance one control step: the held forces are re-applied before each of the `substeps` substeps, and
-        instances that could reach a joint limit get the speculative stop of flexbench_pybullet.limits."""
-        active = np.flatnonzero(self._force.any(axis=1)).tolist()
-        held = [(self._bodies[i], self._force[i].tolist(), self._point[i].tolist()) for i in active]
+        instances that could arrive at a joint limit get the speculative stop of flexbench_pybullet.limits."""
         tau = self._generalized_forces()
         lim, dt = self._limits, self.config.timestep
-        near = lim.at_risk(self._q, self._qd, tau, self.config.control_dt).tolist()
         guarded = [
-            (self._bodies[i], float(tau[i]), lim.inertia[i], lim.damping[i], lim.lower[i], lim.upper[i]) for i in near
+            (self._bodies[i], *map(float, (tau[i], lim.inertia[i], lim.damping[i], lim.lower[i], lim.upper[i])))
+            for i in lim.arriving(self._q, self._qd, tau)
         ]
+        held = [(b, f, p) for b, f, p in zip(self._bodies, self._force.tolist(), self._point.tolist()) if any(f)]
         apply, world, client = pybullet.applyExternalForce, pybullet.WORLD_FRAME, self._client
         for _ in range(self.config.substeps):
             for body, force, point in held:
@@ -122,24 +127,35 @@ class PybulletBackend(Backend):
                     )
             pybullet.stepSimulation(physicsClientId=client)
         self._force[:] = 0.0
-        self._refresh(range(len(self._bodies)))
+        self._refresh()
 
     def _generalized_forces(self) -> np.ndarray:
-        """(N,) constant generalized force of each held world force and point on its target joint: F . a
-        (prismatic) or ((p - o) x F) . a (revolute), a the world axis through the link origin o."""
-        axis = quat_rotate(self._pose[:, 3:], self._axis)
-        moment = np.cross(self._point - self._pose[:, :3], self._force)
-        return np.einsum("ij,ij->i", np.where(self._revolute[:, None], moment, self._force), axis)
+        """(N,) constant generalized force F . dp/dq of each held world force F at its world point p."""
+        dp_dq = (self._dp_dq_linear @ self._point[:, :, None])[:, :, 0] + self._dp_dq_offset
+        return np.einsum("ij,ij->i", dp_dq, self._force)
 
-    def _refresh(self, ids: Sequence[int]) -> None:
-        """Read joint state and target-link frame pose of instances `ids` into the preallocated buffers."""
+    def _refresh_axes(self) -> None:
+        """dp/dq = L p + b of a world point p on each target link: the world axis a (prismatic: L = 0, b = a) or
+        a x (p - o) about the axis through the link origin o (revolute: L = [a]x, b = -a x o). Constant for a
+        welded base, so recomputed only when a base pose changes."""
+        axis = quat_rotate(self._pose[:, 3:], self._axis)
+        rev = self._revolute[:, None]
+        skew = np.cross(axis[:, None, :], np.eye(3)).transpose(0, 2, 1)  # skew[n] @ p == axis[n] x p
+        self._dp_dq_linear = np.where(rev[:, :, None], skew, 0.0)
+        self._dp_dq_offset = np.where(rev, -np.cross(axis, self._pose[:, :3]), axis)
+
+    def _refresh(self) -> None:
+        """Read every joint state and target-link frame pose into the preallocated buffers (quaternion xyzw ->
+        wxyz)."""
         client = self._client
-        for i in ids:
-            body = self._bodies[i]
-            self._q[i], self._qd[i] = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
-            link = pybullet.getLinkState(body, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client)
-            (x, y, z), (qx, qy, qz, qw) = link[4], link[5]
-            self._pose[i] = (x, y, z, qw, qx, qy, qz)
+        joints = [pybullet.getJointState(b, TARGET_LINK, physicsClientId=client) for b in self._bodies]
+        links = [pybullet.getLinkState(b, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client) for b in self._bodies]
+        self._q[:] = [j[0] for j in joints]
+        self._qd[:] = [j[1] for j in joints]
+        self._pose[:, :3] = [link[4] for link in links]
+        self._xyzw[:] = [link[5] for link in links]
+        self._pose[:, 3] = self._xyzw[:, 3]
+        self._pose[:, 4:] = self._xyzw[:, :3]
 
     def joint_positions(self) -> np.ndarray:
         return self._q
