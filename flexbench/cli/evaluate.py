@@ -58,6 +58,9 @@ def evaluate(
     from flexbench.objects.loader import load_object
     from flexbench.objects.splits import SplitError, load_split
 
+    import torch
+
+    torch.set_num_threads(1)  # tiny batches: more threads only contend with the simulator
     console = Console(stderr=True)
     angle = parse_angle(yaw_range)
     try:

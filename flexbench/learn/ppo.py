@@ -7,7 +7,9 @@ output times max_force is the force (`flexbench.learn.policy.ScaledMLP`).
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -62,12 +64,14 @@ class PPOLearner:
         self.config = config
         torch.manual_seed(seed)
         self.vec_env = RslRlVecEnv(env, on_done)
-        self.runner = OnPolicyRunner(self.vec_env, copy.deepcopy(config.runner_cfg()), log_dir=None, device="cpu")
+        with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints its models and log banners
+            self.runner = OnPolicyRunner(self.vec_env, copy.deepcopy(config.runner_cfg()), log_dir=None, device="cpu")
         self.max_force = env.config.max_force
         self.updates = 0
 
     def iterate(self) -> None:
-        self.runner.learn(num_learning_iterations=1)
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.runner.learn(num_learning_iterations=1)
         self.updates += 1
 
     def deployable_network(self) -> nn.Module:
