@@ -81,20 +81,20 @@ class JointLimits:
         out = []
         rows = zip(near.tolist(), q[near].tolist(), reach[near].tolist(), self.lower[near].tolist(), self.upper[near].tolist())
         for i, qi, ri, lower, upper in rows:
-            if lower < qi < upper and (qi + ri >= upper or qi - ri <= lower):
+            if (qi < upper and qi + ri >= upper) or (qi > lower and qi - ri <= lower):
                 out.append(i)
         return out
 
 
 def braking_torque(q: float, v: float, tau: float, inertia: float, damping: float, lower: float, upper: float, dt: float) -> float:
     """Extra joint torque for the next substep that stops the joint on the limit its free step would cross,
-    LANDING_DEPTH past it (0.0 when it would not cross one)."""
+    LANDING_DEPTH past it (0.0 when it would not cross one). A joint already further past is only stopped."""
     v_free = v + dt * (tau - damping * v) / inertia
     q_free = q + dt * v_free
     if q_free > upper:
-        target = (upper + LANDING_DEPTH - q) / dt
+        target = max(upper + LANDING_DEPTH - q, 0.0) / dt
     elif q_free < lower:
-        target = (lower - LANDING_DEPTH - q) / dt
+        target = min(lower - LANDING_DEPTH - q, 0.0) / dt
     else:
         return 0.0
     return inertia * (target - v_free) / dt

@@ -15,8 +15,8 @@ Choices (documented because they differ from PyBullet's defaults):
 - Joint friction (Coulomb) is the joint's velocity motor with target velocity 0 and maximum force
   `joint_friction`; with friction 0 this is exactly PyBullet's recipe to disable the default motor.
 - Joint limits are PyBullet's hard limit constraint (`jointLowerLimit/jointUpperLimit`; none if a limit is
-  infinite): it has no stiffness/damping setting, so `limit_stiffness`/`limit_damping` are not used (measured
-  overshoot under 20 N: 0.05 mm). A new instance starts at its lower limit, like on every backend.
+  infinite), made speculative by flexbench_pybullet.limits. It has no stiffness/damping setting, so
+  `limit_stiffness`/`limit_damping` are not used. A new instance starts at its lower limit, like on every backend.
 - Collisions: object bodies are in group bit 0 with mask bit 1, so two object bodies never collide (within an
   instance or across instances) and bit 1 stays free for a future robot (group bit 1, mask bit 0).
 """
