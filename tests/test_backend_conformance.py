@@ -141,6 +141,36 @@ def test_scene_builds_closed_with_well_formed_reads(scene: Scene) -> None:
     np.testing.assert_allclose(np.linalg.norm(b.link_poses()[:, 3:], axis=1), 1.0, atol=1e-6)
 
 
+def test_reads_are_preallocated_buffers_refreshed_in_place(scene: Scene) -> None:
+    b = scene.backend
+    scene.reset(0.5)
+    before = (b.joint_positions(), b.joint_velocities(), b.link_poses())
+    scene.push(MAX_FORCE / 4, steps=1)
+    after = (b.joint_positions(), b.joint_velocities(), b.link_poses())
+    assert all(np.shares_memory(x, y) for x, y in zip(before, after))
+    assert (before[0] > scene.lower + 0.5 * scene.span).all(), "the held read should show the new positions"
+
+
+def test_forces_are_cleared_after_each_step(scene: Scene) -> None:
+    b = scene.backend
+    local = np.array([handle_point(obj) for obj in scene.objects])
+    finals = []
+    for second in ("none", "zero", "again"):
+        scene.reset(0.5)
+        points = transform_points(b.link_poses(), local)
+        forces = 2.0 * opening_directions(*joint_axes(scene.objects), b.link_poses(), points)
+        b.apply_force(forces, points)
+        b.step()
+        if second == "zero":
+            b.apply_force(np.zeros((scene.n, 3)), transform_points(b.link_poses(), local))
+        elif second == "again":
+            b.apply_force(forces, transform_points(b.link_poses(), local))
+        b.step()
+        finals.append(b.joint_positions().copy())
+    np.testing.assert_allclose(finals[0], finals[1], atol=1e-9)
+    assert (finals[2] > finals[0] + 1e-6).all(), "a force applied again should push further than none"
+
+
 def test_link_pose_follows_joint_position(scene: Scene) -> None:
     for fraction in (0.0, 0.37, 1.0):
         q = scene.reset(fraction)
