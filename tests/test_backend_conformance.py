@@ -176,6 +176,12 @@ def test_link_pose_follows_joint_position(scene: Scene) -> None:
         q = scene.reset(fraction)
         np.testing.assert_allclose(scene.backend.joint_positions(), q, atol=1e-9)
         assert_link_poses_match(scene.backend.link_poses(), expected_link_frames(scene.objects, POSES, q))
+    q = scene.reset(0.2)
+    some = np.array([1, 4])
+    q[some] = scene.lower[some] + 0.8 * scene.span[some]
+    scene.backend.set_joint_state(some, q[some])  # a write to some instances leaves the others' reads right
+    np.testing.assert_allclose(scene.backend.joint_positions(), q, atol=1e-9)
+    assert_link_poses_match(scene.backend.link_poses(), expected_link_frames(scene.objects, POSES, q))
     scene.reset(0.3)
     scene.push(MAX_FORCE / 4, steps=3)  # reads must be current after a step too
     q = scene.backend.joint_positions()

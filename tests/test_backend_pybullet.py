@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pybullet
 import pytest
 
 from flexbench.backends import SimConfig, make_backend
@@ -15,6 +14,7 @@ from flexbench.backends.consistency import joint_axes, opening_directions
 from flexbench.geometry import transform_points
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec
 from flexbench_pybullet import PybulletBackend, bare_step_rate
+from flexbench_pybullet.quiet import pybullet  # imported without its banner
 from flexbench_pybullet.scene import OBJECT_GROUP, ROBOT_GROUP, TARGET_LINK
 
 POSE = np.array([[0.5, 0.2, 0.1, 0.4]])

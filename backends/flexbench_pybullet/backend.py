@@ -98,7 +98,7 @@ class PybulletBackend(Backend):
     def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
         for i, qi, qdi in zip(ids.tolist(), q.tolist(), qd.tolist()):
             pybullet.resetJointState(self._bodies[i], TARGET_LINK, qi, qdi, physicsClientId=self._client)
-        self._refresh()
+        self._refresh(ids.tolist())
 
     def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
         self._force[:] = forces
@@ -144,18 +144,21 @@ class PybulletBackend(Backend):
         self._dp_dq_linear = np.where(rev[:, :, None], skew, 0.0)
         self._dp_dq_offset = np.where(rev, -np.cross(axis, self._pose[:, :3]), axis)
 
-    def _refresh(self) -> None:
-        """Read every joint state and target-link frame pose into the preallocated buffers (quaternion xyzw ->
-        wxyz)."""
-        client = self._client
-        joints = [pybullet.getJointState(b, TARGET_LINK, physicsClientId=client) for b in self._bodies]
-        links = [pybullet.getLinkState(b, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client) for b in self._bodies]
-        self._q[:] = [j[0] for j in joints]
-        self._qd[:] = [j[1] for j in joints]
-        self._pose[:, :3] = [link[4] for link in links]
-        self._xyzw[:] = [link[5] for link in links]
-        self._pose[:, 3] = self._xyzw[:, 3]
-        self._pose[:, 4:] = self._xyzw[:, :3]
+    def _refresh(self, ids: list[int] | None = None) -> None:
+        """Read the joint state and target-link frame pose of instances `ids` (default all) into the preallocated
+        buffers (quaternion xyzw -> wxyz)."""
+        client, rows = self._client, slice(None) if ids is None else ids
+        bodies = self._bodies if ids is None else [self._bodies[i] for i in ids]
+        if not bodies:
+            return
+        joints = [pybullet.getJointState(b, TARGET_LINK, physicsClientId=client) for b in bodies]
+        links = [pybullet.getLinkState(b, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client) for b in bodies]
+        self._q[rows] = [j[0] for j in joints]
+        self._qd[rows] = [j[1] for j in joints]
+        self._pose[rows, :3] = [link[4] for link in links]
+        self._xyzw[rows] = [link[5] for link in links]
+        self._pose[rows, 3] = self._xyzw[rows, 3]
+        self._pose[rows, 4:] = self._xyzw[rows, :3]
 
     def joint_positions(self) -> np.ndarray:
         return self._q
