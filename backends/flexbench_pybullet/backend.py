@@ -92,7 +92,7 @@ class PybulletBackend(Backend):
             pybullet.resetBasePositionAndOrientation(
                 self._bodies[i], pose[:3].tolist(), yaw_quat_xyzw(pose[3]), physicsClientId=self._client
             )
-        self._refresh()
+        self._refresh(ids.tolist())
         self._refresh_axes()
 
     def _set_joint_state(self, ids: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
