@@ -173,12 +173,16 @@ class Trainer:
             raise RunError(f"algo: expected 'td3' or 'ppo', got {cfg.algo!r}")
         self.curve = LearningCurve()
         self.wall_offset = 0.0
+        self.resumed_at: list[int] = []
+        self.converged_at_s: float | None = None
         if checkpoint is not None:
             self.learner.load_state_dict(checkpoint["learner"])
             self.env.load_state_dict(checkpoint["env"])
             self.curriculum.load_state_dict(checkpoint["curriculum"])
             self.curve.rows = [dict(r) for r in checkpoint["curve"]]
             self.wall_offset = float(checkpoint["wall_time_s"])
+            self.resumed_at = [int(x) for x in checkpoint["resumed_at"]] + [self.env.env_steps]
+            self.converged_at_s = checkpoint["converged_at_s"]
         self._apply_stage()
         self.progress = progress
         self.status = "running"
@@ -228,6 +232,8 @@ class Trainer:
         """Episodes just ended: let the curriculum read the log."""
         if self.curriculum.update(self.env.log, self.env.env_steps):
             self._apply_stage()
+        if self.curriculum.converged and self.converged_at_s is None:
+            self.converged_at_s = self.wall_time()
 
     def _apply_stage(self) -> None:
         self.env.yaw_range = self.curriculum.yaw_range
@@ -281,7 +287,8 @@ class Trainer:
 
     # ---- saving ---------------------------------------------------------------------------------------------
     def checkpoint(self) -> None:
-        """Write policy.pt, checkpoint.pt, the curve CSV and the run card (each atomically)."""
+        """Add a curve row, then write policy.pt, checkpoint.pt, the curve CSV and the run card (each atomically)."""
+        self.curve.append(self.stats())
         save_policy(self.out, self.learner.deployable_network())
         atomic_torch_save({
             "format": CARD_FORMAT,
@@ -290,6 +297,8 @@ class Trainer:
             "curriculum": self.curriculum.state_dict(),
             "curve": self.curve.rows,
             "wall_time_s": self.wall_time(),
+            "resumed_at": self.resumed_at,
+            "converged_at_s": self.converged_at_s,
         }, self.out / CHECKPOINT_FILE)
         self.curve.write_csv(self.out / CURVE_CSV)
         self.write_card()
@@ -297,7 +306,6 @@ class Trainer:
 
     def finish(self, status: str) -> TrainResult:
         self.status = status
-        self.curve.append(self.stats())
         self.checkpoint()
         cfg = self.config
         title = f"{cfg.algo} {cfg.env.joint} on {cfg.backend} ({cfg.env.frame} frame, seed {cfg.seed})"
@@ -328,6 +336,8 @@ class Trainer:
             "objects": [{"id": o.anno_id, "name": o.name, "category": o.category, "folder": str(o.folder)}
                         for o in self.objects],
             "wall_time_s": round(self.wall_time(), 3),
+            "converged_at_s": self.converged_at_s,
+            "resumed_at_env_steps": self.resumed_at,
             "env_steps": env.env_steps,
             "updates": self.learner.updates,
             "episodes": log.count,
