@@ -23,7 +23,7 @@ from flexbench.objects.loader import load_object
 from flexbench.objects.model import ArticulatedObject
 
 EXPECTED_BACKENDS = ["mujoco", "pybullet", "sapien"]
-OVEN_7179 = Path("/work/shared/partnet-mobility-samples/7179")
+from _samples import OVEN_7179
 OVEN_TARGETS = {"link_3": "revolute", "link_0": "prismatic"}  # a door and a tray
 POSES = np.array(
     [

@@ -12,6 +12,7 @@ from flexbench.backends import BackendError, SimConfig, make_backend
 from flexbench.geometry import quat_to_matrix, transform_points, yaw_matrix
 from flexbench.objects.generate import generate_object
 from flexbench.objects.loader import load_object
+from _samples import OVEN_7179
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec, axis_angle_matrix
 
 from flexbench_sapien import SapienBackend, bare_step_rate
@@ -118,7 +119,7 @@ def test_real_and_generated_objects_match_analytic_solution(source, tmp_path):
     """The same analytic check on PartNet-Mobility sample 7179 (tray, door) and on generated objects,
     pushing along the handle normal so that the joint opens to about 70 % of its range in 200 steps."""
     if source.startswith("7179"):
-        obj = load_object(Path("/work/shared/partnet-mobility-samples/7179"), joint_type=source.split(":")[1])
+        obj = load_object(OVEN_7179, joint_type=source.split(":")[1])
     else:
         obj = load_object(generate_object(source, seed=0, index=1, out=tmp_path))
     model = obj.sim_model()

@@ -16,7 +16,7 @@ from flexbench.objects import DEFAULT_SCALE, ObjectError, load_object
 from flexbench.objects.loader import FAR_FROM_HINGE, handle_parts
 from flexbench.objects.mesh import MeshError, hull_vertices, parse_obj, read_obj
 
-SAMPLES = Path("/work/shared/partnet-mobility-samples")
+from _samples import SAMPLES
 OVEN, REMOTE = SAMPLES / "7179", SAMPLES / "100809"
 # PartNet's root joint rpy = (pi/2, 0, -pi/2) written out by hand: Y-up (x, y, z) -> Z-up (-z, -x, y).
 Y_UP_TO_BASE = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
