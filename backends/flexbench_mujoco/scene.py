@@ -34,7 +34,6 @@ from flexbench.objects.model import ArticulatedObject, SimModel
 
 OBJECT_CONAFFINITY = 2  # bit 1: "articulated object"; bit 0 is left free for a robot
 LIMIT_SOLIMP = (0.99, 0.99, 0.001, 0.5, 2.0)
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -124,7 +123,7 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
     spec.compiler.degree = False  # joint ranges are in rad
     spec.option.timestep = config.timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.gravity = [0.0, 0.0, -GRAVITY if config.gravity else 0.0]
+    spec.option.gravity = list(config.gravity_vector)
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
     # id(object) -> its SimModel and mesh names (static, moving): meshes are added once per distinct object.

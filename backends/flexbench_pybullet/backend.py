@@ -26,7 +26,6 @@ from flexbench_pybullet.limits import JointLimits, braking_torque
 from flexbench_pybullet.quiet import pybullet, quiet_c_output
 from flexbench_pybullet.scene import TARGET_LINK, ShapeCache, create_instance, yaw_quat_xyzw
 
-GRAVITY = 9.81
 
 
 class PybulletBackend(Backend):
@@ -53,7 +52,7 @@ class PybulletBackend(Backend):
             fixedTimeStep=self.config.timestep, numSubSteps=0, deterministicOverlappingPairs=1,
             physicsClientId=self._client,
         )
-        pybullet.setGravity(0.0, 0.0, -GRAVITY if self.config.gravity else 0.0, physicsClientId=self._client)
+        pybullet.setGravity(*self.config.gravity_vector, physicsClientId=self._client)
 
     def _allocate(self, models: list[SimModel]) -> None:
         """Per-instance constants and the preallocated read/force buffers of a scene of `models`."""
@@ -61,7 +60,7 @@ class PybulletBackend(Backend):
         self._axis = np.array([m.axis for m in models]).reshape(n, 3)
         self._revolute = np.array([m.joint_type == "revolute" for m in models], dtype=bool)
         self._limits = JointLimits.from_models(
-            models, GRAVITY if self.config.gravity else 0.0, self.config.control_dt, self.config.substeps
+            models, -self.config.gravity_vector[2], self.config.control_dt, self.config.substeps
         )
         self._dp_dq_linear, self._dp_dq_offset = np.zeros((n, 3, 3)), np.zeros((n, 3))
         self._q = np.zeros(n)

@@ -31,7 +31,6 @@ with warnings.catch_warnings():  # SAPIEN warns at import that no system Vulkan 
 
 physx = sapien.physx
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 # Collision groups (SAPIEN's [word0, word1, word2, word3]): a pair collides when word0 of one shares a bit with
 # word1 of the other, and is dropped for good when their word2 share a bit (and word3's low 16 bits are equal).
 # Object shapes are OBJECT_BIT, accept only ROBOT_BIT and drop each other through word2: no object shape ever
@@ -65,7 +64,7 @@ class Instance:
 def make_scene(config: SimConfig) -> sapien.Scene:
     """A render-free CPU PhysX scene with the config's gravity and substep timestep."""
     previous = physx.get_scene_config()
-    physx.set_scene_config(gravity=GRAVITY if config.gravity else np.zeros(3))  # read when the system is made
+    physx.set_scene_config(gravity=np.array(config.gravity_vector))  # read when the system is made
     try:
         system = physx.PhysxCpuSystem()
     finally:

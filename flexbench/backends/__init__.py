@@ -23,8 +23,8 @@ def load_backend(name: str) -> type[Backend]:
         raise BackendError(f"unknown backend {name!r}; installed backends: {', '.join(sorted(eps)) or 'none'}")
     try:
         cls = eps[name].load()
-    except ImportError as exc:
-        raise BackendError(f"backend {name!r} is registered but cannot be imported: {exc}") from exc
+    except Exception as exc:  # a broken plugin, whatever it raises, is reported as one clear line
+        raise BackendError(f"backend {name!r} is registered but cannot be imported: {type(exc).__name__}: {exc}") from exc
     if not (isinstance(cls, type) and issubclass(cls, Backend)):
         raise BackendError(f"entry point {name!r} -> {eps[name].value} is not a flexbench Backend subclass")
     return cls

@@ -43,6 +43,14 @@ class SimConfig:
     def timestep(self) -> float:
         return self.control_dt / self.substeps
 
+    @property
+    def gravity_vector(self) -> tuple[float, float, float]:
+        """World gravity (m/s^2), the same on every backend: -GRAVITY along z when on, zero when off."""
+        return (0.0, 0.0, -GRAVITY if self.gravity else 0.0)
+
+
+GRAVITY = 9.81
+
 
 # How far (m) an application point may lie outside its link's bounding sphere before it is rejected.
 POINT_MARGIN = 0.05
