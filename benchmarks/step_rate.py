@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/step_rate.py [--instances 1,64] [--steps 1000] [--rounds 5] [--backends mujoco]
 
-Per installed backend and instance count N: control steps/s of apply_force + step + the three reads through
+Per installed backend and instance count N: control steps/s of apply_force + step + the three reads (joint
+positions, velocities, link poses) through
 flexbench, and of the backend package's `bare_step_rate` (the simulator's own API, no flexbench code) on the
 same objects, poses and force. Ratio = flexbench time per step / bare time per step (target <= 1.25).
 The two loops alternate for `--rounds` rounds and the best round of each counts, which discounts load from

@@ -22,7 +22,8 @@ def bare_step_rate(
     config: SimConfig | None = None,
 ) -> float:
     """Control steps/s of the leanest loop on the same MjModel: copy a generalized force into qfrc_applied,
-    mj_step `substeps` times, read every joint position. The generalized force is the world `force` ((3,) or
+    mj_step `substeps` times, read every joint position and velocity and the moving bodies' poses (after
+    mj_kinematics: they are stale after mj_step), what the flexbench step path returns. The generalized force is the world `force` ((3,) or
     (N, 3), N) held at each instance's first handle point, converted once by mj_applyFT before the timed loop."""
     config = config or SimConfig()
     model, index = build_model(list(objects), np.asarray(poses, dtype=np.float64), config)
@@ -36,10 +37,15 @@ def bare_step_rate(
     qfrc = np.zeros(model.nv)
     for body, f, p in zip(index.moving_body, forces, points):
         mujoco.mj_applyFT(model, data, f, np.zeros(3), p, int(body), qfrc)
-    q = np.empty(len(objects))
+    q, qd = np.empty(len(objects)), np.empty(len(objects))
+    xpos, xquat = np.empty((len(objects), 3)), np.empty((len(objects), 4))
     start = time.perf_counter()
     for _ in range(n_steps):
         data.qfrc_applied[:] = qfrc
         mujoco.mj_step(model, data, nstep=config.substeps)
+        mujoco.mj_kinematics(model, data)
         np.take(data.qpos, index.qpos_adr, out=q)
+        np.take(data.qvel, index.dof_adr, out=qd)
+        np.take(data.xpos, index.moving_body, axis=0, out=xpos)
+        np.take(data.xquat, index.moving_body, axis=0, out=xquat)
     return n_steps / (time.perf_counter() - start)

@@ -181,7 +181,8 @@ def bare_step_rate(
 ) -> float:
     """Control steps/s of the leanest loop on a backend's own client: each substep applyExternalForce of the world
     `force` ((3,) or (N, 3), N) at each instance's first handle point, then stepSimulation; after each control
-    step read every joint state. No flexbench code runs inside the timed loop."""
+    step read every joint state and the moving link's pose (what the flexbench step path returns). No flexbench
+    code runs inside the timed loop."""
     with PybulletBackend(config) as backend:
         backend.build(objects, poses)
         points = transform_points(backend.link_poses(), np.array([obj.handle_points[0] for obj in objects]))
@@ -196,4 +197,5 @@ def bare_step_rate(
                 pybullet.stepSimulation(physicsClientId=client)
             for body in backend._bodies:
                 pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)
+                pybullet.getLinkState(body, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client)
         return n_steps / (perf_counter() - start)

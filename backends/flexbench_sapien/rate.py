@@ -23,7 +23,8 @@ def bare_step_rate(
 ) -> float:
     """Control steps/s of the plain loop on the backend's own scene: each substep re-add the world `force`
     ((3,) or (N, 3), N) at each instance's first handle point with `add_force_at_point` and step; after
-    each control step read every joint position. No flexbench code runs inside the timed loop."""
+    each control step read every joint position and velocity and the moving link's pose (what the flexbench step
+    path returns). No flexbench code runs inside the timed loop."""
     backend = SapienBackend(config)
     backend.build(objects, poses)
     try:
@@ -40,8 +41,8 @@ def bare_step_rate(
                 for link, f, p in pushes:
                     link.add_force_at_point(f, p)
                 scene.step()
-            for art in articulations:
-                art.get_qpos()
+            for art, (link, _, _) in zip(articulations, pushes):
+                art.get_qpos(), art.get_qvel(), link.entity_pose
         return n_steps / (time.perf_counter() - start)
     finally:
         backend.close()
