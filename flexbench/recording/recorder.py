@@ -31,20 +31,16 @@ import numpy as np
 
 from flexbench import __version__
 from flexbench.recording.schema import (
-    BUFFER_COLUMNS,
-    BUFFER_WIDTH,
     EPISODE_METADATA,
     RUN_METADATA,
     SCHEMA_VERSION_KEY,
     STEP_SCHEMA_NAME,
     STEP_SCHEMA_VERSION,
-    STEP_SIZE,
     STEP_TOPIC,
-    encode_steps,
     step_file_descriptor_set,
+    step_record_layout,
 )
 from flexbench.recording.viewer import FORCE_TOPIC, TF_TOPIC, viewer_messages, viewer_schemas
-from flexbench.recording.wire import ByteRows
 from flexbench.recording.writer import McapWriter, MessageBlock
 
 EPISODE_GAP_NS = 1_000_000_000
@@ -131,9 +127,10 @@ class McapRecorder:
                                         bytes(data))
         self._writer.flush()
         self._open: dict[int, _Open] = {}
-        self._buffer = np.zeros((0, _INITIAL_CAPACITY, BUFFER_WIDTH))
+        self._layout = step_record_layout(self._step_channel)
+        self._set_buffer(self._blank(0, _INITIAL_CAPACITY))  # (instances, capacity) step records
         self._length = np.zeros(0, dtype=np.int64)
-        self._rows = np.zeros((0, BUFFER_WIDTH))
+        self._rows = self._blank(0)
         self._open_ids = np.zeros(0, dtype=np.int64)
         self._longest = 0  # upper bound on the length of any open episode
         self._next_start_ns = 0
@@ -159,9 +156,10 @@ class McapRecorder:
                  active: np.ndarray) -> None:
         """Append one control step for every instance with an open episode (arrays have a leading instance axis).
 
-        Row k of an episode describes control step k as it ended: `force` (N) held at `point` (m) during the
-        step, and the `state`, `reward`, `q`, `qd`, `link_pose`, `success` it led to, at simulated time `t` (s; a
-        float or one per instance). The arrays are copied: views into the env's buffers are fine."""
+        Row k of an episode is control step k as the env reports it once the step is done: the `force` (N) it
+        applied during the step, and the `state`, `point` (m), `reward`, `q`, `qd`, `link_pose`, `success` and
+        `active` it read afterwards, at simulated time `t` (s; one float, or one per instance). The rows are
+        copied into the recorder's buffers: views into the env's own buffers are fine."""
         if not self._open:
             return
         n = len(state)
@@ -173,23 +171,24 @@ class McapRecorder:
         if self._open_ids[-1] >= n:
             raise ValueError(f"episode open on instance {int(self._open_ids[-1])} but log_step got {n} rows")
         if len(self._rows) != n:
-            self._rows = np.zeros((n, BUFFER_WIDTH))
+            self._rows = self._blank(n)
         if self._longest >= self._buffer.shape[1]:
             self._grow_capacity()
-        rows, c = self._rows, BUFFER_COLUMNS
-        rows[:, c["t"].start] = t
-        rows[:, c["state"]] = state
-        rows[:, c["force"]] = force
-        rows[:, c["point"]] = point
-        rows[:, c["reward"].start] = reward
-        rows[:, c["q"].start] = q
-        rows[:, c["qd"].start] = qd
-        rows[:, c["link_pose"]] = link_pose
-        rows[:, c["success"].start] = success
-        rows[:, c["active"].start] = active
+        rows = self._rows
+        rows["t"] = t
+        rows["state"] = state
+        rows["force"] = force
+        rows["point"] = point
+        rows["reward"] = reward
+        rows["q"] = q
+        rows["qd"] = qd
+        rows["link_pose"] = link_pose
+        rows["success"] = success
+        rows["active"] = active
         ids = self._open_ids
         at = self._length[ids]
-        self._buffer[ids, at] = rows[ids]
+        self._buffer_bytes[ids, at] = self._rows.view(np.uint8).reshape(n, rows.itemsize)[ids]  # bytes: numpy copies records
+        # of a packed dtype one field at a time, raw bytes in one go
         self._length[ids] = at + 1
         self._longest += 1
 
@@ -199,63 +198,69 @@ class McapRecorder:
         if episode is None:
             raise ValueError(f"no episode is open on instance {instance}")
         self._open_ids = np.array(sorted(self._open), dtype=np.int64)
-        steps = self._buffer[instance, : self._length[instance]]
+        records = self._buffer[instance, : self._length[instance]]
         meta = episode.meta
         start_ns = self._next_start_ns
-        if len(steps):
-            t = steps[:, BUFFER_COLUMNS["t"].start]
+        if len(records):
+            index = np.arange(len(records))
+            t = records["t"]
             log_ns = (start_ns + np.round(np.maximum(t - t[0], 0.0) * 1e9)).astype(np.uint64)
-            publish_ns = np.round(t * 1e9).astype(np.int64).clip(0).astype(np.uint64)
-            per_chunk = max(1, CHUNK_TARGET_BYTES // (STEP_SIZE * 3))
-            for lo in range(0, len(steps), per_chunk):
-                hi = min(lo + per_chunk, len(steps))
-                self._writer.add_chunk(self._blocks(steps[lo:hi], log_ns[lo:hi], publish_ns[lo:hi], lo, meta, instance))
+            records["episode"], records["instance"], records["step"], records["sequence"] = meta.index, instance, index, index
+            records["log_time"], records["publish_time"] = log_ns, np.round(t * 1e9).clip(0).astype(np.uint64)
+            per_chunk = max(1, CHUNK_TARGET_BYTES // (3 * self._layout.size))
+            for lo in range(0, len(records), per_chunk):
+                self._writer.add_chunk(self._blocks(records[lo : lo + per_chunk]))
             end_ns = int(log_ns.max())
         else:
             end_ns = start_ns
         self._next_start_ns = end_ns + EPISODE_GAP_NS
         record = {f.name: str(getattr(meta, f.name)) for f in fields(meta)}
         record.update(instance=str(instance), success=str(bool(success)).lower(), chi=repr(float(chi)),
-                      length=str(len(steps)), start_time_ns=str(start_ns), end_time_ns=str(end_ns))
+                      length=str(len(records)), start_time_ns=str(start_ns), end_time_ns=str(end_ns))
         self._writer.add_metadata(EPISODE_METADATA, record)
         self._writer.flush()
         self.episodes_written += 1
         if not self._open:
             self._longest = 0
 
-    def _blocks(self, steps: np.ndarray, log_ns: np.ndarray, publish_ns: np.ndarray, first: int, meta: EpisodeMeta,
-                instance: int) -> list[MessageBlock]:
-        """The message blocks of steps [first, first + len(steps)) of one episode."""
-        step_index = np.arange(first, first + len(steps))
-        data = ByteRows(len(steps)).block(encode_steps(steps, meta.index, instance, first))
-        blocks = [MessageBlock.encode(self._step_channel, log_ns, publish_ns, data, step_index)]
+    def _blocks(self, records: np.ndarray) -> list[MessageBlock]:
+        """The message blocks of consecutive step records of one episode (records are complete)."""
+        n = len(records)
+        blocks = [MessageBlock(self._step_channel, records["log_time"], records.tobytes(), np.full(n, records.itemsize))]
         if self.viewer_every:
-            keep = step_index % self.viewer_every == 0
-            log, pub, seq = log_ns[keep], publish_ns[keep], step_index[keep]
-            shown, c = steps[keep], BUFFER_COLUMNS
-            tf, arrows = viewer_messages(log, shown[:, c["link_pose"]], shown[:, c["force"]], shown[:, c["point"]])
+            shown = records[records["step"] % self.viewer_every == 0]
+            log, pub, seq = shown["log_time"], shown["publish_time"], shown["step"]
+            tf, arrows = viewer_messages(log, shown["link_pose"], shown["force"], shown["point"])
             blocks.append(MessageBlock.encode(self._viewer_channels[TF_TOPIC], log, pub, tf, seq))
             blocks.append(MessageBlock.encode(self._viewer_channels[FORCE_TOPIC], log, pub, arrows, seq))
         return blocks
 
     # ---- buffers -------------------------------------------------------------------------------------------
+    def _blank(self, *shape: int) -> np.ndarray:
+        """Step records of `shape`, every constant byte (keys, lengths) in place."""
+        return self._layout.template(int(np.prod(shape))).reshape(shape)
+
     def _grow_instances(self, n: int) -> None:
         if n <= len(self._buffer):
             return
-        size = max(n, 2 * len(self._buffer))
-        buffer = np.zeros((size, self._buffer.shape[1], BUFFER_WIDTH))
+        buffer = self._blank(max(n, 2 * len(self._buffer)), self._buffer.shape[1])
         buffer[: len(self._buffer)] = self._buffer
-        length = np.zeros(size, dtype=np.int64)
+        length = np.zeros(len(buffer), dtype=np.int64)
         length[: len(self._length)] = self._length
-        self._buffer, self._length = buffer, length
+        self._set_buffer(buffer)
+        self._length = length
 
     def _grow_capacity(self) -> None:
         self._longest = int(self._length[self._open_ids].max()) if self._open else 0
         if self._longest < self._buffer.shape[1]:
             return
-        buffer = np.zeros((len(self._buffer), 2 * self._buffer.shape[1], BUFFER_WIDTH))
+        buffer = self._blank(len(self._buffer), 2 * self._buffer.shape[1])
         buffer[:, : self._buffer.shape[1]] = self._buffer
+        self._set_buffer(buffer)
+
+    def _set_buffer(self, buffer: np.ndarray) -> None:
         self._buffer = buffer
+        self._buffer_bytes = buffer.view(np.uint8).reshape(*buffer.shape, buffer.itemsize)
 
     # ---- file ----------------------------------------------------------------------------------------------
     def close(self) -> None:

@@ -4,7 +4,8 @@ Encoding: protobuf (proto3), schema name `flexbench.Step`, schema data a FileDes
 protobuf reader decode and plot it (e.g. `/flexbench/step.force[0]`). The channel carries the metadata
 `flexbench.schema_version = "1"`; readers refuse other versions. Every field is written explicitly with a fixed
 width (fixed32, double, packed doubles of fixed count, bool as one byte), so every message has `STEP_SIZE` bytes
-and whole episodes are encoded and decoded as numpy structured arrays.
+and whole episodes are encoded and decoded as numpy structured arrays (the recorder buffers steps directly in
+the record layout, `step_record_layout`).
 
     message Step {
       fixed32 episode = 1;             // EpisodeMeta.index
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-from flexbench.recording.wire import FixedFields
+from flexbench.recording.wire import FixedFields, message_record_head
 
 STEP_TOPIC = "/flexbench/step"
 STEP_SCHEMA_NAME = "flexbench.Step"
@@ -66,13 +67,6 @@ STEP_FIELDS = (
     StepField("active", 13, "bool"),
 )
 
-# The recorder's per-step buffer holds every field after the three indices, in this order, as float64 columns.
-BUFFER_FIELDS = tuple(f for f in STEP_FIELDS if f.kind != "fixed32")
-BUFFER_COLUMNS: dict[str, slice] = {}
-BUFFER_WIDTH = 0
-for _f in BUFFER_FIELDS:
-    BUFFER_COLUMNS[_f.name] = slice(BUFFER_WIDTH, BUFFER_WIDTH + _f.width)
-    BUFFER_WIDTH += _f.width
 
 
 def _step_layout() -> FixedFields:
@@ -91,15 +85,10 @@ STEP_LAYOUT = _step_layout()
 STEP_SIZE = STEP_LAYOUT.size
 
 
-def encode_steps(buffer: np.ndarray, episode: int, instance: int, first_step: int = 0) -> np.ndarray:
-    """(T, STEP_SIZE) uint8: T flexbench.Step messages from buffer rows (T, BUFFER_WIDTH)."""
-    n = len(buffer)
-    values: dict[str, np.ndarray | int] = {"episode": episode, "instance": instance}
-    values["step"] = np.arange(first_step, first_step + n)
-    for f in BUFFER_FIELDS:
-        column = buffer[:, BUFFER_COLUMNS[f.name]]
-        values[f.name] = (column[:, 0] != 0) if f.kind == "bool" else (column if f.width > 1 else column[:, 0])
-    return STEP_LAYOUT.encode(n, values)
+def step_record_layout(channel_id: int) -> FixedFields:
+    """A whole MCAP Message record carrying one flexbench.Step on `channel_id`: the recorder buffers steps in
+    this layout, so an episode's records are its buffer rows with the per-episode fields filled in."""
+    return message_record_head(channel_id, STEP_SIZE).extend(STEP_LAYOUT)
 
 
 def decode_steps(data: bytes) -> np.ndarray:

@@ -52,11 +52,10 @@ def _arrow_entity_tail() -> FixedFields:
     """foxglove.SceneEntity after its timestamp: frame id, id and one ArrowPrimitive."""
     pose = FixedFields().message(1, _vector3(), "p.").message(2, _quaternion(), "r.")
     color = FixedFields()
-    for number, value in zip(range(1, 5), ARROW_RGBA):
-        color.doubles(number, "rgba"[number - 1])
-    arrow = FixedFields().message(1, pose, "pose.")
-    arrow.doubles(2, "shaft_length").doubles(3, "shaft_diameter").doubles(4, "head_length").doubles(5, "head_diameter")
-    arrow.message(6, color, "color.")
+    for number, value in enumerate(ARROW_RGBA, start=1):
+        color.double_const(number, value)
+    arrow = FixedFields().message(1, pose, "pose.").doubles(2, "shaft_length").double_const(3, ARROW_SHAFT_DIAMETER)
+    arrow.doubles(4, "head_length").double_const(5, ARROW_HEAD_DIAMETER).message(6, color, "color.")
     return FixedFields().string(2, WORLD_FRAME).string(3, "force").message(7, arrow, "arrow.")
 
 
@@ -70,11 +69,19 @@ def _stamped(field: int, stamp: ByteRows, tail: np.ndarray) -> ByteRows:
     return pb_message(ByteRows(stamp.n), field, inner)
 
 
-def _x_to(direction: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) rotating +x onto each unit direction (T, 3); identity for zero rows."""
-    q = np.stack([1.0 + direction[:, 0], np.zeros(len(direction)), -direction[:, 2], direction[:, 1]], axis=1)
-    q[q[:, 0] < 1e-9] = (0.0, 0.0, 0.0, 1.0)  # opposite to +x: half turn about z
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+def _arrow_rotation(force: np.ndarray, magnitude: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) turning +x onto each force's direction: the half-way rotation
+    (|F| + F_x, 0, -F_z, F_y) normalised; a half turn about z where that vanishes (zero or -x forces)."""
+    q = np.empty((len(force), 4))
+    q[:, 0] = magnitude + force[:, 0]
+    q[:, 1] = 0.0
+    q[:, 2] = -force[:, 2]
+    q[:, 3] = force[:, 1]
+    norm = np.sqrt(np.einsum("ij,ij->i", q, q))
+    flat = norm < 1e-12
+    q[flat], norm[flat] = (0.0, 0.0, 0.0, 1.0), 1.0
+    q /= norm[:, None]
+    return q
 
 
 def viewer_messages(log_ns: np.ndarray, link_pose: np.ndarray, force: np.ndarray,
@@ -88,13 +95,10 @@ def viewer_messages(log_ns: np.ndarray, link_pose: np.ndarray, force: np.ndarray
     values = {f"t.{k}": link_pose[:, i] for i, k in enumerate("xyz")}
     values.update({f"r.{k}": link_pose[:, i] for i, k in zip((4, 5, 6, 3), "xyzw")})
     transforms = _stamped(1, stamp, _TRANSFORM_TAIL.encode(n, values))
-    magnitude = np.linalg.norm(force, axis=1)
-    direction = np.divide(force, magnitude[:, None], out=np.zeros_like(force), where=magnitude[:, None] > 0)
-    q = _x_to(direction)
+    magnitude = np.sqrt(np.einsum("ij,ij->i", force, force))
+    q = _arrow_rotation(force, magnitude)
     length = magnitude * ARROW_M_PER_N
     values = {f"arrow.pose.p.{k}": point[:, i] for i, k in enumerate("xyz")}
     values.update({f"arrow.pose.r.{k}": q[:, i] for i, k in zip((1, 2, 3, 0), "xyzw")})
-    values.update({f"arrow.color.{k}": v for k, v in zip("rgba", ARROW_RGBA)})
     values.update({"arrow.shaft_length": 0.8 * length, "arrow.head_length": 0.2 * length})
-    values.update({"arrow.shaft_diameter": ARROW_SHAFT_DIAMETER, "arrow.head_diameter": ARROW_HEAD_DIAMETER})
     return transforms, _stamped(2, stamp, _ENTITY_TAIL.encode(n, values))

@@ -45,18 +45,21 @@ class ByteRows:
 
     def varint(self, values: np.ndarray) -> ByteRows:
         """Protobuf base-128 varints of non-negative integers (T,), shortest form."""
-        v = np.asarray(values).astype(np.uint64).reshape(self.n)
-        top = int(v.max()) if self.n else 0
-        shifts = _SHIFTS[: max(1, (top.bit_length() + 6) // 7)]
-        groups = v[:, None] >> shifts
-        used = groups != 0
+        v = np.asarray(values).astype(np.uint64, copy=False).reshape(self.n)
+        if self.n == 0:
+            return self
+        top, bottom = int(v.max()), int(v.min())
+        width = max(1, (top.bit_length() + 6) // 7)
+        if width == 1:  # one byte each: the common case for lengths and small counts
+            return self._append(v.astype(np.uint8).reshape(self.n, 1), None, 1)
+        groups = (v[:, None] >> _SHIFTS[:width]) & np.uint64(0x7F)
+        if max(1, (bottom.bit_length() + 6) // 7) == width:  # every row `width` bytes: no mask
+            groups[:, :-1] |= np.uint64(0x80)
+            return self._append(groups.astype(np.uint8), None, width)
+        used = (v[:, None] >> _SHIFTS[:width]) != 0
         used[:, 0] = True
-        more = np.zeros_like(used)
-        more[:, :-1] = used[:, 1:]
-        block = ((groups & np.uint64(0x7F)) | (more.astype(np.uint64) << np.uint64(7))).astype(np.uint8)
-        if used.all():
-            return self._append(block, None, len(shifts))
-        return self._append(block, used, used.sum(axis=1))
+        groups[:, :-1] |= used[:, 1:].astype(np.uint64) << np.uint64(7)
+        return self._append(groups.astype(np.uint8), used, used.sum(axis=1))
 
     def block(self, matrix: np.ndarray) -> ByteRows:
         """A (T, w) uint8 matrix whose bytes every row uses in full (e.g. `FixedFields.encode`)."""
@@ -74,7 +77,9 @@ class ByteRows:
 
     def lengths(self) -> np.ndarray:
         """Bytes used by each row, (T,) int64."""
-        return np.broadcast_to(np.asarray(self._length, dtype=np.int64), (self.n,))
+        if isinstance(self._length, int):
+            return np.full(self.n, self._length, dtype=np.int64)
+        return np.asarray(self._length, dtype=np.int64)
 
     def tobytes(self) -> bytes:
         """All rows, back to back."""
@@ -98,46 +103,48 @@ class ByteRows:
 
 
 class FixedFields:
-    """Protobuf fields of fixed width (keys, fixed32, doubles, bools, fixed-size sub-messages) laid out once as a
-    packed numpy dtype, so T messages are filled with a few array assignments and decoded with `np.frombuffer`."""
+    """A fixed-width byte layout: constant runs (protobuf keys and lengths, fixed strings, constant values) and
+    value fields (fixed32, doubles, bools, raw little-endian integers, fixed-size sub-messages), described once as
+    a packed numpy dtype: T messages are a structured array (filled field by field, written with `tobytes`) and
+    are read back with `decode`."""
 
     def __init__(self) -> None:
-        self._names: list[str] = []
-        self._formats: list[np.dtype] = []
-        self._offsets: list[int] = []
-        self.keys: dict[str, bytes] = {}  # constant byte runs (field keys, lengths, fixed strings) by dtype name
+        self._fields: list[tuple[str, np.dtype, int]] = []  # (name, dtype, offset) in layout order
+        self.keys: dict[str, bytes] = {}  # the constant runs, by field name
         self.size = 0
-        self._template: np.ndarray | None = None  # one message with every key set, built on first use
+        self._template: np.ndarray | None = None  # one message with its constants, built on first use
 
-    def _add(self, name: str, dtype: np.dtype) -> None:
-        self._template = None
-        self._names.append(name)
-        self._formats.append(dtype)
-        self._offsets.append(self.size)
+    def _add(self, name: str, dtype: np.dtype) -> FixedFields:
+        self._fields.append((name, dtype, self.size))
         self.size += dtype.itemsize
+        self._template = None
+        return self
 
     def const(self, data: bytes) -> FixedFields:
         name = f"key{len(self.keys)}"
         self.keys[name] = data
-        self._add(name, np.dtype((np.uint8, (len(data),))))
-        return self
+        return self._add(name, np.dtype((np.uint8, (len(data),))))
+
+    def value(self, name: str, dtype: str) -> FixedFields:
+        """A raw little-endian value field with no protobuf key (e.g. an MCAP record header field)."""
+        return self._add(name, np.dtype(dtype))
 
     def doubles(self, number: int, name: str, count: int = 1) -> FixedFields:
         """A double (count 1) or a packed repeated double field of exactly `count` values."""
         if count == 1:
-            self.const(tag(number, FIXED64))._add(name, np.dtype("<f8"))
-        else:
-            self.const(tag(number, LEN) + varint_bytes(8 * count))._add(name, np.dtype(("<f8", (count,))))
-        return self
+            return self.const(tag(number, FIXED64))._add(name, np.dtype("<f8"))
+        return self.const(tag(number, LEN) + varint_bytes(8 * count))._add(name, np.dtype(("<f8", (count,))))
+
+    def double_const(self, number: int, value: float) -> FixedFields:
+        """A double field with the same value in every message (part of the constant bytes)."""
+        return self.const(tag(number, FIXED64) + struct.pack("<d", value))
 
     def fixed32(self, number: int, name: str) -> FixedFields:
-        self.const(tag(number, FIXED32))._add(name, np.dtype("<u4"))
-        return self
+        return self.const(tag(number, FIXED32))._add(name, np.dtype("<u4"))
 
     def boolean(self, number: int, name: str) -> FixedFields:
         """A bool written explicitly as one varint byte (0 or 1)."""
-        self.const(tag(number, VARINT))._add(name, np.dtype("u1"))
-        return self
+        return self.const(tag(number, VARINT))._add(name, np.dtype("u1"))
 
     def string(self, number: int, text: str) -> FixedFields:
         data = text.encode()
@@ -146,34 +153,41 @@ class FixedFields:
     def message(self, number: int, sub: FixedFields, prefix: str) -> FixedFields:
         """An embedded fixed-size message; its value fields are named `prefix + name`."""
         self.const(tag(number, LEN) + varint_bytes(sub.size))
-        start = self.size
-        for name, fmt, off in zip(sub._names, sub._formats, sub._offsets):
-            if name in sub.keys:
-                self.keys[f"key{len(self.keys)}"] = sub.keys[name]
-                name = f"key{len(self.keys) - 1}"
+        return self.extend(sub, prefix)
+
+    def extend(self, other: FixedFields, prefix: str = "") -> FixedFields:
+        """Append another layout's fields (value fields renamed `prefix + name`)."""
+        for name, dtype, _ in other._fields:
+            if name in other.keys:
+                self.const(other.keys[name])
             else:
-                name = prefix + name
-            self._names.append(name)
-            self._formats.append(fmt)
-            self._offsets.append(start + off)
-        self.size += sub.size
-        self._template = None
+                self._add(prefix + name, dtype)
         return self
 
     @property
-    def dtype(self) -> np.dtype:
-        return np.dtype({"names": self._names, "formats": self._formats, "offsets": self._offsets, "itemsize": self.size})
+    def value_fields(self) -> list[str]:
+        return [name for name, _, _ in self._fields if name not in self.keys]
 
-    def encode(self, n: int, values: dict[str, np.ndarray | float]) -> np.ndarray:
-        """(n, size) uint8: n messages with the given value fields (every value field must be given)."""
-        missing = set(self._names) - set(self.keys) - set(values)
-        if missing:
-            raise ValueError(f"no values given for {sorted(missing)}")
+    @property
+    def dtype(self) -> np.dtype:
+        names, formats, offsets = zip(*self._fields)
+        return np.dtype({"names": list(names), "formats": list(formats), "offsets": list(offsets),
+                         "itemsize": self.size})
+
+    def template(self, n: int) -> np.ndarray:
+        """(n,) structured array of this layout with every constant run in place and value fields zero."""
         if self._template is None:
             self._template = np.zeros(1, self.dtype)
             for name, data in self.keys.items():
                 self._template[name] = np.frombuffer(data, np.uint8)
-        out = np.repeat(self._template, n)
+        return np.repeat(self._template, n)
+
+    def encode(self, n: int, values: dict[str, np.ndarray | float]) -> np.ndarray:
+        """(n, size) uint8: n messages with the given value fields (every value field must be given)."""
+        missing = set(self.value_fields) - set(values)
+        if missing:
+            raise ValueError(f"no values given for {sorted(missing)}")
+        out = self.template(n)
         for name, value in values.items():
             out[name] = value
         return out.view(np.uint8).reshape(n, self.size)
@@ -226,36 +240,48 @@ def pb_message(rows: ByteRows, field: int, sub: ByteRows) -> ByteRows:
 
 
 def pb_timestamp(ns: np.ndarray) -> ByteRows:
-    """google.protobuf.Timestamp (seconds, nanos) of integer nanoseconds (T,)."""
-    ns = np.asarray(ns, dtype=np.int64)
-    rows = ByteRows(len(ns))
-    rows.raw(tag(1, VARINT)).varint(ns // 1_000_000_000)
-    return rows.raw(tag(2, VARINT)).varint(ns % 1_000_000_000)
+    """google.protobuf.Timestamp {seconds = 1, nanos = 2} of integer nanoseconds (T,): both varints in one pass."""
+    ns = np.asarray(ns, dtype=np.uint64)
+    seconds = ns // np.uint64(1_000_000_000)
+    values = np.empty((len(ns), 2), np.uint64)
+    values[:, 0], values[:, 1] = seconds, ns - seconds * np.uint64(1_000_000_000)
+    width = max(1, (int(values.max()).bit_length() + 6) // 7)
+    shifted = values[:, :, None] >> _SHIFTS[:width]  # (T, 2, width)
+    used = shifted != 0
+    used[:, :, 0] = True
+    block = np.empty((len(ns), 2, 1 + width), np.uint8)
+    block[:, :, 0] = (tag(1, VARINT)[0], tag(2, VARINT)[0])
+    low = (shifted & np.uint64(0x7F)).astype(np.uint8)
+    low[:, :, :-1] |= used[:, :, 1:].astype(np.uint8) * np.uint8(0x80)  # continuation bits
+    block[:, :, 1:] = low
+    mask = np.ones(block.shape, bool)
+    mask[:, :, 1:] = used
+    return ByteRows(len(ns))._append(block.reshape(len(ns), -1), mask.reshape(len(ns), -1),
+                                     2 + used.sum(axis=(1, 2)))
 
 
 # MCAP opcodes used by the writer (the records' byte layouts follow the MCAP specification).
 OP_MESSAGE = 0x05
 OP_MESSAGE_INDEX = 0x07
-_MESSAGE_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+MESSAGE_HEAD_SIZE = 2 + 4 + 8 + 8  # an MCAP Message record body before the data: channel, sequence, times
 
 
-_MESSAGE_RECORD_HEAD = np.dtype(
-    [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8"), ("publish", "<u8")]
-)
-
-
-def mcap_message_records(
-    channel_id: int, sequence: np.ndarray, log_time: np.ndarray, publish_time: np.ndarray, data: ByteRows
-) -> ByteRows:
-    """MCAP Message records (opcode, length, channel, sequence, log/publish time, data) for T messages."""
-    head = np.empty(data.n, _MESSAGE_RECORD_HEAD)
-    head["opcode"], head["length"], head["channel"] = OP_MESSAGE, _MESSAGE_HEAD + data.lengths(), channel_id
-    head["sequence"], head["log"], head["publish"] = sequence, log_time, publish_time
-    return ByteRows(data.n).block(head.view(np.uint8).reshape(data.n, -1)).extend(data)
+def message_record_head(channel_id: int, data_size: int | None = None) -> FixedFields:
+    """The MCAP Message record before its data: opcode, record length, channel id, then the value fields
+    `sequence` (u32), `log_time`, `publish_time` (u64 ns); the length is a value field `length` unless every
+    message's data has the known `data_size`."""
+    head = FixedFields().const(bytes([OP_MESSAGE]))
+    if data_size is None:
+        head.value("length", "<u8")
+    else:
+        head.const(struct.pack("<Q", MESSAGE_HEAD_SIZE + data_size))
+    head.const(struct.pack("<H", channel_id))
+    return head.value("sequence", "<u4").value("log_time", "<u8").value("publish_time", "<u8")
 
 
 def mcap_message_index(channel_id: int, log_time: np.ndarray, offsets: np.ndarray) -> bytes:
     """One MCAP MessageIndex record: (log time, offset in the uncompressed chunk) per message."""
-    pairs = np.stack([np.asarray(log_time, np.uint64), np.asarray(offsets, np.uint64)], axis=1).astype("<u8")
+    pairs = np.empty((len(log_time), 2), "<u8")
+    pairs[:, 0], pairs[:, 1] = log_time, offsets
     body = struct.pack("<HI", channel_id, pairs.nbytes) + pairs.tobytes()
     return struct.pack("<BQ", OP_MESSAGE_INDEX, len(body)) + body

@@ -10,6 +10,7 @@ streaming reader sees them before any chunk that uses them. `flush()` pushes eve
 
 from __future__ import annotations
 
+import functools
 import struct
 import zlib
 from dataclasses import dataclass
@@ -23,12 +24,10 @@ from mcap.records import (
     Attachment,
     AttachmentIndex,
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
     Header,
-    Metadata,
     MetadataIndex,
     Schema,
     Statistics,
@@ -36,11 +35,16 @@ from mcap.records import (
 )
 
 from flexbench import __version__
-from flexbench.recording.wire import ByteRows, mcap_message_index, mcap_message_records
+from flexbench.recording.wire import MESSAGE_HEAD_SIZE, ByteRows, FixedFields, mcap_message_index, message_record_head
 
 MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "flexbench"
 LIBRARY = f"flexbench {__version__}"
+
+
+@functools.lru_cache(maxsize=None)
+def _head_layout(channel_id: int) -> FixedFields:
+    return message_record_head(channel_id)
 
 
 @dataclass
@@ -56,7 +60,11 @@ class MessageBlock:
     def encode(
         channel_id: int, log_time: np.ndarray, publish_time: np.ndarray, data: ByteRows, sequence: np.ndarray
     ) -> MessageBlock:
-        rows = mcap_message_records(channel_id, sequence, log_time, publish_time, data)
+        """Message records around T pre-encoded message payloads."""
+        head = _head_layout(channel_id).template(data.n)
+        head["length"], head["sequence"] = MESSAGE_HEAD_SIZE + data.lengths(), sequence
+        head["log_time"], head["publish_time"] = log_time, publish_time
+        rows = ByteRows(data.n).block(head.view(np.uint8).reshape(data.n, -1)).extend(data)
         return MessageBlock(channel_id, np.asarray(log_time, np.uint64), rows.tobytes(), rows.lengths())
 
     @staticmethod
@@ -73,7 +81,7 @@ class MessageBlock:
 class McapWriter:
     """Writes an MCAP file: header at construction, then schemas/channels/metadata/attachments/chunks, `finish()`."""
 
-    def __init__(self, stream: BinaryIO, compression_level: int = 3) -> None:
+    def __init__(self, stream: BinaryIO, compression_level: int = 1) -> None:
         self._stream = stream
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._schemas: dict[int, Schema] = {}
@@ -83,16 +91,23 @@ class McapWriter:
         self._attachment_indexes: list[AttachmentIndex] = []
         self._message_counts: dict[int, int] = {}
         self._time_range: tuple[int, int] | None = None
-        stream.write(MAGIC)
+        self._offset = 0  # bytes written so far (tracked: tell() on a buffered stream costs a system call)
+        self._emit(MAGIC)
         self._write(Header(profile=PROFILE, library=LIBRARY))
 
-    def _write(self, record) -> int:
+    def _emit(self, data: bytes) -> int:
+        """Write raw bytes; returns the offset they start at."""
+        offset = self._offset
+        self._stream.write(data)
+        self._offset += len(data)
+        return offset
+
+    def _write(self, record) -> tuple[int, int]:
         """Write one record; returns its offset and length."""
         builder = RecordBuilder()
         record.write(builder)
         data = builder.end()
-        offset = self._stream.tell()
-        self._stream.write(data)
+        offset = self._emit(data)
         return offset, len(data)
 
     def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
@@ -113,8 +128,15 @@ class McapWriter:
         return channel_id
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        offset, length = self._write(Metadata(name=name, metadata=data))
-        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+        """A Metadata record (name, then a map of string pairs), encoded directly: one per episode."""
+        def text(value: str) -> bytes:
+            raw = value.encode()
+            return struct.pack("<I", len(raw)) + raw
+
+        pairs = b"".join(text(k) + text(v) for k, v in data.items())
+        body = text(name) + struct.pack("<I", len(pairs)) + pairs
+        offset = self._emit(struct.pack("<BQ", Opcode.METADATA, len(body)) + body)
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=9 + len(body), name=name))
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0, create_time: int = 0) -> None:
         record = Attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data)
@@ -133,22 +155,25 @@ class McapWriter:
         start = min(int(b.log_time.min()) for b in blocks)
         end = max(int(b.log_time.max()) for b in blocks)
         compressed = self._compressor.compress(payload)
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=zlib.crc32(payload), uncompressed_size=len(payload))
-        chunk_offset, chunk_length = self._write(chunk)
+        # Chunk record (written field by field: the compressed data is not copied again)
+        head = struct.pack("<QQQI", start, end, len(payload), zlib.crc32(payload))
+        head += struct.pack("<I", 4) + b"zstd" + struct.pack("<Q", len(compressed))
+        chunk_offset = self._emit(struct.pack("<BQ", Opcode.CHUNK, len(head) + len(compressed)) + head)
+        self._emit(compressed)
+        index_start = self._offset
         index_offsets: dict[int, int] = {}
-        index_start = self._stream.tell()
-        block_start = 0
+        indexes, block_start = [], 0
         for b in blocks:
-            offsets = block_start + np.concatenate([[0], np.cumsum(b.record_lengths)[:-1]])
-            index_offsets[b.channel_id] = self._stream.tell()
-            self._stream.write(mcap_message_index(b.channel_id, b.log_time, offsets))
+            offsets = np.cumsum(b.record_lengths) - b.record_lengths + block_start
+            index_offsets[b.channel_id] = index_start + sum(len(i) for i in indexes)
+            indexes.append(mcap_message_index(b.channel_id, b.log_time, offsets))
             block_start += len(b.records)
             self._message_counts[b.channel_id] = self._message_counts.get(b.channel_id, 0) + len(b.log_time)
+        self._emit(b"".join(indexes))
         self._chunk_indexes.append(
             ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-                       chunk_length=chunk_length, message_index_offsets=index_offsets,
-                       message_index_length=self._stream.tell() - index_start, compression="zstd",
+                       chunk_length=index_start - chunk_offset, message_index_offsets=index_offsets,
+                       message_index_length=sum(len(i) for i in indexes), compression="zstd",
                        compressed_size=len(compressed), uncompressed_size=len(payload))
         )
         lo, hi = self._time_range or (start, end)
@@ -161,7 +186,7 @@ class McapWriter:
     def finish(self) -> None:
         """DataEnd, the summary section (schemas, channels, statistics, indexes, offsets), footer, magic."""
         self._write(DataEnd(data_section_crc=0))
-        summary_start = self._stream.tell()
+        summary_start = self._offset
         builder, offsets = RecordBuilder(), []
         lo, hi = self._time_range or (0, 0)
         statistics = Statistics(
@@ -190,7 +215,7 @@ class McapWriter:
         summary = builder.end()
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
                          zlib.crc32(summary))
-        self._stream.write(summary)
+        self._emit(summary)
         self._write(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc))
-        self._stream.write(MAGIC)
+        self._emit(MAGIC)
         self._stream.flush()

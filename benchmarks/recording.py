@@ -1,0 +1,125 @@
+"""Cost of MCAP recording: force-space env steps/s with and without a McapRecorder, per backend.
+
+    .venv/bin/python benchmarks/recording.py [--backends mujoco,sapien,pybullet] [--num-envs 24] [--steps 400]
+                                             [--rounds 3] [--viewer-every 1]
+
+Per backend: the env (N slots, one prismatic test object each, random forces, finished slots reset at once)
+runs `--steps` control steps without a recorder and with one, alternating for `--rounds` rounds; the best round of
+each counts (load from other processes only slows a round down). Prints slot-steps/s of both, the recording
+overhead (target <= 10 % of step time), the recorder's own cost per slot-step (the same rows replayed into a
+recorder with no env), and MB written per 1000 slot-steps. Exit code 0 when every overhead is within the target,
+1 otherwise, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from flexbench.backends import BackendError, load_backend
+from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
+from flexbench.objects.splits import SplitError, load_split_objects
+from flexbench.recording import McapRecorder
+from flexbench.recording.rollout import RandomPolicy
+
+TARGET = 0.10
+
+
+def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder: McapRecorder | None, rows: list | None) -> float:
+    """Seconds for `steps` env steps with random forces (finished slots reset at once); optionally keep the rows
+    the env handed the recorder."""
+    policy = RandomPolicy(np.random.default_rng(seed), env.config.max_force)
+    env.recorder = recorder
+    env.reset(seed=seed)
+    if rows is not None:
+        original = recorder.log_step
+        recorder.log_step = lambda *a: (rows.append([np.array(x) for x in a]), original(*a))[1]
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated = env.step(policy.act(env.world_state))
+        done = terminated | truncated
+        if done.any():
+            env.reset_slots(done)
+    elapsed = time.perf_counter() - start
+    if recorder is not None:
+        for slot in np.flatnonzero(env.running):
+            recorder.end_episode(int(slot), False, 0.0)
+    return elapsed
+
+
+def replay(rows: list, num_envs: int, path: Path, viewer_every: int) -> float:
+    """Seconds a recorder alone takes for the same rows, episodes of the same lengths (200 steps, all slots)."""
+    from flexbench.recording import EpisodeMeta
+
+    with McapRecorder(path, {}, viewer_every=viewer_every) as rec:
+        start = time.perf_counter()
+        index = 0
+        for k, row in enumerate(rows):
+            if k % 200 == 0:
+                for s in range(num_envs):
+                    rec.begin_episode(s, EpisodeMeta(index, 0, "replay", "-", "-", "-", "prismatic"))
+                    index += 1
+            rec.log_step(*row)
+            if k % 200 == 199 or k == len(rows) - 1:
+                for s in range(num_envs):
+                    rec.end_episode(s, False, 0.0)
+        return time.perf_counter() - start
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--backends", default="mujoco,sapien,pybullet")
+    parser.add_argument("--num-envs", type=int, default=24)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--viewer-every", type=int, default=1)
+    args = parser.parse_args()
+    console = Console()
+    try:
+        objects = [o for o in load_split_objects("default", "test") if o.joint_type == "prismatic"]
+        for name in args.backends.split(","):
+            load_backend(name)
+    except (BackendError, SplitError) as exc:
+        console.print(f"[red]{exc}")
+        return 2
+    table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "recorder us/step",
+                  "MB / 1000 steps", title=f"recording cost (viewer_every={args.viewer_every}, best of {args.rounds})")
+    worst = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.backends.split(","):
+            config = EnvConfig(joint="prismatic", num_envs=args.num_envs, frame="world", terminate_on_success=False)
+            slots = [[s % len(objects)] for s in range(args.num_envs)]
+            env = ForceSpaceEnv(objects, config, name, slot_objects=slots, seed=0)
+            plain, recorded, sizes = [], [], []
+            rows: list = []
+            try:
+                for r in range(args.rounds):
+                    plain.append(run_env(env, args.steps, r, None, None))
+                    path = Path(tmp) / f"{name}{r}.mcap"
+                    with McapRecorder(path, {}, viewer_every=args.viewer_every) as rec:
+                        recorded.append(run_env(env, args.steps, r, rec, rows if r == 0 else None))
+                    sizes.append(path.stat().st_size)
+            finally:
+                env.close()
+            alone = min(replay(rows, args.num_envs, Path(tmp) / "replay.mcap", args.viewer_every)
+                        for _ in range(args.rounds))
+            slot_steps = args.steps * args.num_envs
+            overhead = min(recorded) / min(plain) - 1.0
+            worst = max(worst, overhead)
+            table.add_row(name, str(args.num_envs), f"{slot_steps / min(plain):,.0f}", f"{slot_steps / min(recorded):,.0f}",
+                          f"{overhead:+.1%}", f"{alone / slot_steps * 1e6:.2f}",
+                          f"{sizes[0] / 2**20 / slot_steps * 1000:.3f}")
+    console.print(table)
+    console.print(f"target: recording overhead <= {TARGET:.0%} of step time")
+    return 0 if worst <= TARGET else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
