@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -130,3 +131,28 @@ def test_killed_run_loses_at_most_one_checkpoint_interval(tmp_path):
     assert card["episodes"] > saved["episodes"] and card["updates"] > saved["updates"]
     curve = np.genfromtxt(out / "learning_curve.csv", delimiter=",", names=True)
     assert curve["env_steps"][0] < saved["env_steps"] < curve["env_steps"][-1]
+
+
+def test_objects_option_and_bad_runs_give_clear_errors(tmp_path):
+    from flexbench.learn.run import RunError
+    from flexbench.learn.train import resolve_objects
+    from flexbench.objects.mesh import ObjectError
+    from flexbench.objects.splits import DEFAULT_MANIFEST
+
+    assert [o.anno_id for o in resolve_objects("train", "revolute")] == ["microwave_s1_000", "dishwasher_s1_000"]
+    assert len(resolve_objects(f"{DEFAULT_MANIFEST}:test", "prismatic")) == 6
+    folder = DEFAULT_MANIFEST.parent / "default" / "cabinet_s2_001"
+    assert [o.anno_id for o in resolve_objects(str(folder), "prismatic")] == ["cabinet_s2_001"]
+    with pytest.raises(ObjectError, match="no FLEX target: no revolute movable joint"):
+        resolve_objects(str(folder), "revolute")
+    shutil.copytree(DEFAULT_MANIFEST.parent / "default" / "microwave_s2_000", tmp_path / "mine" / "microwave")
+    assert [o.anno_id for o in resolve_objects(str(tmp_path / "mine"), "revolute")] == ["microwave_s2_000"]
+    with pytest.raises(RunError, match="none has a prismatic target joint"):
+        resolve_objects(str(tmp_path / "mine"), "prismatic")
+    runner = CliRunner()
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["train", "--out", str(out), "--max-steps", "24", "--checkpoint-every", "0"]).exit_code == 0
+    again = runner.invoke(app, ["train", "--out", str(out)])
+    assert again.exit_code == 2 and "already holds a run; pass --resume" in again.output
+    missing = runner.invoke(app, ["train", "--out", str(tmp_path / "new"), "--resume"])
+    assert missing.exit_code == 2 and "no run card" in missing.output

@@ -77,12 +77,12 @@ def train(
     )
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # a `kill` checkpoints like Ctrl-C
     progress = Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f} steps"),
-        TextColumn("{task.fields[rate]:>6,.0f} steps/s  chi {task.fields[chi]:.3f}  success {task.fields[success]:.2f}"
+        TextColumn("[bold]{task.description}"), BarColumn(bar_width=20), TextColumn("{task.completed:>9,.0f} steps"),
+        TextColumn("{task.fields[rate]:>6,.0f}/s  chi {task.fields[chi]:.3f}  success {task.fields[success]:.2f}"
                    "  stage {task.fields[stage]}"),
         TimeElapsedColumn(), console=console,
     )
-    task = progress.add_task(f"{algo.value} {joint.value} on {backend.value}", total=max_steps, rate=0.0, chi=float("nan"),
+    task = progress.add_task(f"{algo.value} {joint.value[:3]}/{backend.value}", total=max_steps, rate=0.0, chi=float("nan"),
                              success=float("nan"), stage="-")
 
     def show(row: dict[str, float]) -> None:
@@ -90,9 +90,12 @@ def train(
                         success=row["success"], stage=f"{int(row['stage']) + 1}/{len(trainer.config.curriculum.stages)}")
 
     try:
-        with progress:
+        with console.status("loading objects and building the env ..."):
             trainer = Trainer(config, out, resume=resume, progress=show)
-            progress.update(task, total=trainer.config.max_steps, completed=trainer.env.env_steps)
+        if resume:
+            console.print(f"resuming {out} at {trainer.env.env_steps:,} env steps")
+        progress.update(task, total=trainer.config.max_steps, completed=trainer.env.env_steps)
+        with progress:
             result = trainer.run()
     except KeyboardInterrupt:
         console.print(f"interrupted: checkpoint written to {out}; continue with --resume")
