@@ -4,10 +4,12 @@
                                              [--rounds 3] [--viewer-every 1]
 
 Per backend: the env (N slots, one prismatic test object each, random forces, finished slots reset at once)
-runs `--steps` control steps without a recorder and with one, alternating for `--rounds` rounds; the best round of
-each counts (load from other processes only slows a round down). Prints slot-steps/s of both, the recording
-overhead (target <= 10 % of step time), the recorder's own cost per slot-step (the same rows replayed into a
-recorder with no env), and MB written per 1000 slot-steps. Exit code 0 when every overhead is within the target,
+runs `--steps` control steps without a recorder, with a recorder that ignores every call (the env's own share of
+recording: building the rows it passes) and with a McapRecorder, alternating for `--rounds` rounds; the best round
+of each counts (load from other processes only slows a round down). Prints slot-steps/s, the recording
+overhead (target <= 10 % of step time) and the env's share of it, the recorder's own cost per slot-step (the same rows replayed into a
+recorder with no env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps, and the time and
+ratio of zstd at level 1 against the level the writer uses. Exit code 0 when every overhead is within the target,
 1 otherwise, 2 on bad input.
 """
 
@@ -20,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import zstandard
 from rich.console import Console
 from rich.table import Table
 
@@ -28,11 +31,22 @@ from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
 from flexbench.objects.splits import SplitError, load_split_objects
 from flexbench.recording import McapRecorder
 from flexbench.recording.rollout import RandomPolicy
+from flexbench.recording.writer import COMPRESSION_LEVEL
 
 TARGET = 0.10
 
 
-def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder: McapRecorder | None, rows: list | None) -> float:
+class NullRecorder:
+    """Takes the env's recorder calls and does nothing: what the env itself spends on recording."""
+
+    def begin_episode(self, instance, meta) -> None: ...
+
+    def log_step(self, *rows) -> None: ...
+
+    def end_episode(self, instance, success, chi) -> None: ...
+
+
+def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder, rows: list | None) -> float:
     """Seconds for `steps` env steps with random forces (finished slots reset at once); optionally keep the rows
     the env handed the recorder."""
     policy = RandomPolicy(np.random.default_rng(seed), env.config.max_force)
@@ -48,29 +62,52 @@ def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder: McapRecorder | 
         if done.any():
             env.reset_slots(done)
     elapsed = time.perf_counter() - start
-    if recorder is not None:
+    if isinstance(recorder, McapRecorder):
         for slot in np.flatnonzero(env.running):
             recorder.end_episode(int(slot), False, 0.0)
     return elapsed
 
 
-def replay(rows: list, num_envs: int, path: Path, viewer_every: int) -> float:
-    """Seconds a recorder alone takes for the same rows, episodes of the same lengths (200 steps, all slots)."""
+def replay(rows: list, num_envs: int, path: Path, viewer_every: int, episode_steps: int) -> float:
+    """Seconds a recorder alone takes for the same rows, every slot running episodes of `episode_steps` steps."""
     from flexbench.recording import EpisodeMeta
 
     with McapRecorder(path, {}, viewer_every=viewer_every) as rec:
         start = time.perf_counter()
         index = 0
         for k, row in enumerate(rows):
-            if k % 200 == 0:
+            if k % episode_steps == 0:
                 for s in range(num_envs):
                     rec.begin_episode(s, EpisodeMeta(index, 0, "replay", "-", "-", "-", "prismatic"))
                     index += 1
             rec.log_step(*row)
-            if k % 200 == 199 or k == len(rows) - 1:
+            if k % episode_steps == episode_steps - 1 or k == len(rows) - 1:
                 for s in range(num_envs):
                     rec.end_episode(s, False, 0.0)
         return time.perf_counter() - start
+
+
+def compression(path: Path, levels: tuple[int, ...], steps: int) -> list[tuple[int, float, float]]:
+    """(level, seconds per step, compressed/uncompressed) of recompressing every chunk of a recording."""
+    from mcap.records import Chunk
+
+    from flexbench.recording.reader import McapFile, chunk_payload, parse_record
+
+    with McapFile(path) as file:
+        payloads = []
+        for index in file.summary.chunk_indexes:
+            body = file._read_record(index.chunk_start_offset, 0x06)
+            payloads.append(chunk_payload(path, parse_record(path, Chunk, body, index.chunk_start_offset), 0))
+    out = []
+    for level in levels:
+        compressor = zstandard.ZstdCompressor(level=level)
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            size = sum(len(compressor.compress(p)) for p in payloads)
+            best = min(best, time.perf_counter() - start)
+        out.append((level, best / steps, size / sum(len(p) for p in payloads)))
+    return out
 
 
 def main() -> int:
@@ -81,7 +118,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--viewer-every", type=int, default=1)
     args = parser.parse_args()
-    console = Console()
+    console = Console(width=150)
     try:
         objects = [o for o in load_split_objects("default", "test") if o.joint_type == "prismatic"]
         for name in args.backends.split(","):
@@ -89,34 +126,43 @@ def main() -> int:
     except (BackendError, SplitError) as exc:
         console.print(f"[red]{exc}")
         return 2
-    table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "recorder us/step",
-                  "MB / 1000 steps", title=f"recording cost (viewer_every={args.viewer_every}, best of {args.rounds})")
+    table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "of which env calls",
+                  "recorder us/step (200-step ep.)", "(10-step ep.)", "MB / 1000 steps",
+                  title=f"recording cost (viewer_every={args.viewer_every}, best of {args.rounds})")
     worst = 0.0
+    levels = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.backends.split(","):
             config = EnvConfig(joint="prismatic", num_envs=args.num_envs, frame="world", terminate_on_success=False)
             slots = [[s % len(objects)] for s in range(args.num_envs)]
             env = ForceSpaceEnv(objects, config, name, slot_objects=slots, seed=0)
-            plain, recorded, sizes = [], [], []
+            plain, null, recorded, sizes = [], [], [], []
             rows: list = []
             try:
                 for r in range(args.rounds):
                     plain.append(run_env(env, args.steps, r, None, None))
+                    null.append(run_env(env, args.steps, r, NullRecorder(), None))
                     path = Path(tmp) / f"{name}{r}.mcap"
                     with McapRecorder(path, {}, viewer_every=args.viewer_every) as rec:
                         recorded.append(run_env(env, args.steps, r, rec, rows if r == 0 else None))
                     sizes.append(path.stat().st_size)
             finally:
                 env.close()
-            alone = min(replay(rows, args.num_envs, Path(tmp) / "replay.mcap", args.viewer_every)
-                        for _ in range(args.rounds))
             slot_steps = args.steps * args.num_envs
+            alone = {length: min(replay(rows, args.num_envs, Path(tmp) / "replay.mcap", args.viewer_every, length)
+                                 for _ in range(args.rounds)) / slot_steps for length in (200, 10)}
+            if not levels:
+                replay(rows, args.num_envs, Path(tmp) / "levels.mcap", args.viewer_every, 200)
+                levels = compression(Path(tmp) / "levels.mcap", (1, COMPRESSION_LEVEL), slot_steps)
             overhead = min(recorded) / min(plain) - 1.0
             worst = max(worst, overhead)
-            table.add_row(name, str(args.num_envs), f"{slot_steps / min(plain):,.0f}", f"{slot_steps / min(recorded):,.0f}",
-                          f"{overhead:+.1%}", f"{alone / slot_steps * 1e6:.2f}",
-                          f"{sizes[0] / 2**20 / slot_steps * 1000:.3f}")
+            table.add_row(name, str(args.num_envs), f"{slot_steps / min(plain):,.0f}",
+                          f"{slot_steps / min(recorded):,.0f}", f"{overhead:+.1%}",
+                          f"{min(null) / min(plain) - 1.0:+.1%}", f"{alone[200] * 1e6:.2f}",
+                          f"{alone[10] * 1e6:.2f}", f"{sizes[0] / 2**20 / slot_steps * 1000:.3f}")
     console.print(table)
+    for level, seconds, ratio in levels:
+        console.print(f"zstd level {level:>2}: {seconds * 1e6:.2f} us per step to compress, {ratio:.3f} of the bytes")
     console.print(f"target: recording overhead <= {TARGET:.0%} of step time")
     return 0 if worst <= TARGET else 1
 

@@ -203,7 +203,7 @@ class McapRecorder:
         start_ns = self._next_start_ns
         if len(records):
             index = np.arange(len(records))
-            t = records["t"]
+            t = np.ascontiguousarray(records["t"])
             log_ns = (start_ns + np.round(np.maximum(t - t[0], 0.0) * 1e9)).astype(np.uint64)
             records["episode"], records["instance"], records["step"], records["sequence"] = meta.index, instance, index, index
             records["log_time"], records["publish_time"] = log_ns, np.round(t * 1e9).clip(0).astype(np.uint64)
@@ -229,8 +229,10 @@ class McapRecorder:
         blocks = [MessageBlock(self._step_channel, records["log_time"], records.tobytes(), np.full(n, records.itemsize))]
         if self.viewer_every:
             shown = records[records["step"] % self.viewer_every == 0]
-            log, pub, seq = shown["log_time"], shown["publish_time"], shown["step"]
-            tf, arrows = viewer_messages(log, shown["link_pose"], shown["force"], shown["point"])
+            # aligned copies: numpy works far slower on the packed record fields than on plain arrays
+            log, pub, seq = (np.ascontiguousarray(shown[k]) for k in ("log_time", "publish_time", "step"))
+            pose, force, point = (np.ascontiguousarray(shown[k]) for k in ("link_pose", "force", "point"))
+            tf, arrows = viewer_messages(log, pose, force, point)
             blocks.append(MessageBlock.encode(self._viewer_channels[TF_TOPIC], log, pub, tf, seq))
             blocks.append(MessageBlock.encode(self._viewer_channels[FORCE_TOPIC], log, pub, arrows, seq))
         return blocks

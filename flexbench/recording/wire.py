@@ -38,11 +38,6 @@ class ByteRows:
         """The same bytes on every row."""
         return self._append(np.frombuffer(data, np.uint8), None, len(data)) if data else self
 
-    def fixed(self, values: np.ndarray, dtype: str) -> ByteRows:
-        """Little-endian fixed-width values, (T,) or (T, k), e.g. dtype '<f8', '<u4', '<u8'."""
-        arr = np.ascontiguousarray(np.asarray(values).reshape(self.n, -1), dtype=dtype)
-        return self.block(arr.view(np.uint8).reshape(self.n, -1))
-
     def varint(self, values: np.ndarray) -> ByteRows:
         """Protobuf base-128 varints of non-negative integers (T,), shortest form."""
         v = np.asarray(values).astype(np.uint64, copy=False).reshape(self.n)
@@ -216,20 +211,6 @@ def varint_bytes(value: int) -> bytes:
         out.append(byte | (0x80 if value else 0))
         if not value:
             return bytes(out)
-
-
-def pb_doubles(rows: ByteRows, field: int, values: np.ndarray) -> ByteRows:
-    """A packed repeated double field with k values per row, or a single double field when values is (T,)."""
-    values = np.asarray(values)
-    if values.ndim == 1:
-        return rows.raw(tag(field, FIXED64)).fixed(values, "<f8")
-    return rows.raw(tag(field, LEN) + varint_bytes(8 * values.shape[1])).fixed(values, "<f8")
-
-
-def pb_string(rows: ByteRows, field: int, text: str) -> ByteRows:
-    """The same string field on every row."""
-    data = text.encode()
-    return rows.raw(tag(field, LEN) + varint_bytes(len(data)) + data)
 
 
 def pb_message(rows: ByteRows, field: int, sub: ByteRows) -> ByteRows:

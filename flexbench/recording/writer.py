@@ -38,6 +38,9 @@ from flexbench import __version__
 from flexbench.recording.wire import MESSAGE_HEAD_SIZE, ByteRows, FixedFields, mcap_message_index, message_record_head
 
 MAGIC = b"\x89MCAP0\r\n"
+# A fast zstd level: compressing is the largest single cost of writing an episode, and on recorded env data level
+# -3 runs about twice as fast as level 1 for about 14 % more bytes (measured, see benchmarks/recording.py).
+COMPRESSION_LEVEL = -3
 PROFILE = "flexbench"
 LIBRARY = f"flexbench {__version__}"
 
@@ -81,7 +84,7 @@ class MessageBlock:
 class McapWriter:
     """Writes an MCAP file: header at construction, then schemas/channels/metadata/attachments/chunks, `finish()`."""
 
-    def __init__(self, stream: BinaryIO, compression_level: int = 1) -> None:
+    def __init__(self, stream: BinaryIO, compression_level: int = COMPRESSION_LEVEL) -> None:
         self._stream = stream
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._schemas: dict[int, Schema] = {}
