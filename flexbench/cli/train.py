@@ -49,7 +49,8 @@ def train(
     max_time: Annotated[float, typer.Option("--max-time", min=0, help="Stop after this many seconds of wall time (0: no limit).")] = 0.0,
     checkpoint_every: Annotated[float, typer.Option("--checkpoint-every", min=0, help="Checkpoint every this many seconds (0: off).")] = 30.0,
     checkpoint_every_steps: Annotated[int, typer.Option("--checkpoint-every-steps", min=0, help="Also checkpoint every this many env steps (0: off).")] = 0,
-    threads: Annotated[int, typer.Option("--threads", min=1, help="torch threads.")] = 1,
+    threads: Annotated[int, typer.Option("--threads", min=1, help="torch threads (1: the simulator shares the process; more only helps on an idle machine).")] = 1,
+    updates_per_step: Annotated[float, typer.Option("--updates-per-step", min=0.0, help="TD3 gradient steps per batched env step (the authors' code: about 1 per 24 transitions).")] = 1.0,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its last checkpoint (its stored config is used; --max-steps/--max-time apply).")] = False,
     gravity: Annotated[bool, typer.Option("--gravity/--no-gravity", help="Gravity in the training env (the authors' code: off).")] = False,
 ) -> None:
@@ -65,6 +66,7 @@ def train(
     from flexbench.backends import BackendError
     from flexbench.envs.force_space import EnvConfig, EnvConfigError
     from flexbench.learn.run import RunError
+    from flexbench.learn.td3 import TD3Config
     from flexbench.learn.train import TrainConfig, Trainer
     from flexbench.objects.mesh import ObjectError
     from flexbench.objects.splits import SplitError
@@ -74,6 +76,7 @@ def train(
         backend=backend.value, algo=algo.value, objects=objects, seed=seed, max_steps=max_steps, max_time_s=max_time,
         checkpoint_every_s=checkpoint_every, checkpoint_every_steps=checkpoint_every_steps, threads=threads,
         env=EnvConfig(joint=joint.value, num_envs=envs, frame=frame.value, reward=reward.value, gravity=gravity),
+        td3=TD3Config(updates_per_step=updates_per_step),
     )
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # a `kill` checkpoints like Ctrl-C
     progress = Progress(

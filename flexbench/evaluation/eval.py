@@ -121,7 +121,8 @@ def evaluate_policy(
 
 def result_rows(run: EvalRun, card: dict | None, method: str, eval_backend: str, split: str,
                 hardware: str, flexbench_version: str, git_commit: str) -> list[ResultRow]:
-    """results_raw.csv rows of an evaluation; `card` is the policy's run card (None for the analytic baseline)."""
+    """results_raw.csv rows of an evaluation; `card` is the policy's run card (None for the analytic baseline).
+    train_env_steps, wall_time_s and num_envs describe the training run; sim_version the eval simulator."""
     date = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     card = card or {}
     rows = []

@@ -24,7 +24,7 @@ import torch
 from flexbench.backends import Backend
 from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
 from flexbench.learn.curriculum import FULL_YAW, REVOLUTE_STAGES, Curriculum, CurriculumConfig
-from flexbench.learn.policy import save_policy
+from flexbench.learn.policy import CARD_FILE, save_policy
 from flexbench.learn.ppo import PPOConfig, PPOLearner
 from flexbench.learn.run import (
     CHECKPOINT_FILE,
@@ -157,7 +157,7 @@ class Trainer:
             stored.max_steps, stored.max_time_s = config.max_steps, config.max_time_s
             config = stored
             checkpoint = load_checkpoint(self.out)
-        elif (self.out / "run_card.json").exists():
+        elif (self.out / CARD_FILE).exists():
             raise RunError(f"{self.out}: already holds a run; pass --resume to continue it or choose a new --out")
         self.config = cfg = config.resolved()
         torch.set_num_threads(max(1, cfg.threads))
