@@ -5,12 +5,12 @@
 
 Per backend: the env (N slots, one prismatic test object each, random forces, finished slots reset at once)
 runs `--steps` control steps without a recorder, with a recorder that ignores every call (the env's own share of
-recording: building the rows it passes) and with a McapRecorder, alternating for `--rounds` rounds; the best round
-of each counts (load from other processes only slows a round down). Prints slot-steps/s, the recording
-overhead (target <= 10 % of step time) and the env's share of it, the recorder's own cost per slot-step (the same rows replayed into a
-recorder with no env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps, and the time and
-ratio of zstd at level 1 against the level the writer uses. Exit code 0 when every overhead is within the target,
-1 otherwise, 2 on bad input.
+recording: building the rows it passes) and with a McapRecorder, alternating for `--rounds` rounds; the best
+round of each counts (load from other processes only slows a round down). Prints slot-steps/s, the recording
+overhead (target <= 10 % of step time) and the env's share of it, the recorder's own cost per slot-step (the same
+rows replayed into a recorder with no env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps,
+and the time and ratio of zstd at level 1 against the level the writer uses. Exit code 0 when every overhead is
+within the target, 1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations

@@ -118,7 +118,8 @@ def test_random_access_decompresses_only_the_episode_chunk(tmp_path):
         assert episodes.file.chunks_decompressed == 0
         assert_episode_equal(episodes[13], expected[13])
         assert episodes.file.chunks_decompressed == 1
-        chunk = next(c for c in episodes.file.summary.chunk_indexes if c.message_start_time == episodes.infos[13].start_time_ns)
+        start = episodes.infos[13].start_time_ns
+        chunk = next(c for c in episodes.file.summary.chunk_indexes if c.message_start_time == start)
         assert episodes.file.bytes_read - opened < 2 * chunk.chunk_length
         assert episodes.file.bytes_read < episodes.file.size / 5
 

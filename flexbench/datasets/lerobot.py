@@ -131,7 +131,8 @@ def export_lerobot(source: str | Path, out: str | Path) -> int:
     _write_parquet(out / EPISODES_PATH.format(chunk_index=0, file_index=0), pa.Table.from_pylist(episode_rows))
     _write_parquet(out / "meta/tasks.parquet", _tasks_table(tasks))
     info = {
-        "codebase_version": CODEBASE_VERSION, "robot_type": "flexbench_force_space", "total_episodes": len(episode_rows),
+        "codebase_version": CODEBASE_VERSION, "robot_type": "flexbench_force_space",
+        "total_episodes": len(episode_rows),
         "total_frames": len(data["index"]), "total_tasks": len(tasks), "chunks_size": CHUNKS_SIZE,
         "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": fps,
         "splits": {"train": f"0:{len(episode_rows)}"}, "data_path": DATA_PATH, "video_path": None,

@@ -49,7 +49,9 @@ def parse_episode_info(path: Path, record: dict[str, str]) -> EpisodeInfo:
                 return value == "true"
             return kind(value)
         except ValueError:
-            raise DatasetError(f"{path}: {EPISODE_METADATA} field {key!r} = {value!r} is not a valid {kind.__name__}") from None
+            raise DatasetError(
+                f"{path}: {EPISODE_METADATA} field {key!r} = {value!r} is not a valid {kind.__name__}"
+            ) from None
 
     meta = EpisodeMeta(**{f.name: get(f.name, int if f.type in ("int", int) else str) for f in fields(EpisodeMeta)})
     return EpisodeInfo(meta, get("instance", int), get("success", bool), get("chi", float), get("length", int),
@@ -87,6 +89,7 @@ def episode_arrays(path: Path, info: EpisodeInfo, messages: list[RawMessage], ch
         raise DatasetError(f"{where}: {len(steps)} step messages found, the episode record says {info.length}")
     if len(steps) and not ((steps["episode"] == info.meta.index).all() and (steps["instance"] == info.instance).all()):
         raise DatasetError(f"{where}: step messages name another episode or instance than the episode record")
-    return {name: steps[name].astype(bool) if name in ("success", "active") else steps[name].copy() for name in STEP_ARRAYS}
+    return {name: steps[name].astype(bool) if name in ("success", "active") else steps[name].copy()
+            for name in STEP_ARRAYS}
 
 

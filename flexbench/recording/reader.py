@@ -185,7 +185,9 @@ class McapFile:
         if footer.summary_start == 0:
             raise DatasetError(f"{self.path}: the MCAP file has no summary section (no index); {UNFINISHED_HINT}")
         if not len(MAGIC) < footer.summary_start <= footer_offset:
-            raise DatasetError(f"{self.path}: footer points to a summary at byte {footer.summary_start}, outside the file")
+            raise DatasetError(
+                f"{self.path}: the footer points to a summary at byte {footer.summary_start}, outside the file"
+            )
         data = self._read(footer.summary_start, footer_offset - footer.summary_start)
         pos = 0
         while pos < len(data):

@@ -1,16 +1,18 @@
 """McapRecorder: batched episodes of the force-space env into one crash-safe MCAP file.
 
-Steps are buffered per instance in preallocated float64 arrays (capacity doubles when full; no per-step Python
-objects); `end_episode` encodes the whole episode at once and writes it as zstd chunk(s) followed by its Metadata
-record, then flushes, so a process killed at any point loses only episodes that had not ended.
+Steps are buffered per instance in preallocated arrays that already have the byte layout of their MCAP records
+(`flexbench.recording.schema.step_record_layout`; capacity doubles when full, no per-step Python objects).
+`end_episode` fills in the per-episode fields, writes the whole episode as zstd chunk(s) followed by its Metadata
+record and flushes, so a process killed at any point loses only episodes that had not ended.
 
 File layout (all documented choices):
 - `/flexbench/step`, `flexbench.Step` v1 (see `flexbench.recording.schema`): one message per step.
 - `/tf` (`foxglove.FrameTransforms`) and `/flexbench/force` (`foxglove.SceneUpdate` arrow) every `viewer_every`-th
   step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`.
-- log_time (ns) = the episode's offset + (t - t of its first step) in simulated ns (never before the offset). Episodes are written one
-  after another on a single file clock: each starts `EPISODE_GAP_NS` after the previous one's last message, so
-  times are monotonic within a file and episodes never overlap. publish_time = the env's own t in ns.
+- log_time (ns) = the episode's offset + (t - t of its first step) in simulated ns (never before the offset).
+  Episodes are written one after another on a single file clock: each starts `EPISODE_GAP_NS` after the previous
+  one's last message, so times are monotonic within a file and episodes never overlap. publish_time = the env's
+  own t in ns.
 - Metadata `flexbench.run` once (versions, git commit, viewer_every, the caller's run_meta: strings as they are,
   anything else as JSON), then one `flexbench.episode` per episode (EpisodeMeta fields, instance, success, chi,
   length, start_time_ns, end_time_ns): a surviving episode record means the episode's chunks were written before
@@ -92,12 +94,6 @@ def run_metadata(run_meta: dict[str, Any], viewer_every: int) -> dict[str, str]:
     return out
 
 
-@dataclass
-class _Open:
-    meta: EpisodeMeta
-    first_t: float | None = None
-
-
 class McapRecorder:
     """Record batched force-space episodes to `path` (see the module docstring for the file layout).
 
@@ -126,7 +122,7 @@ class McapRecorder:
             self._writer.add_attachment(name, _MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream"),
                                         bytes(data))
         self._writer.flush()
-        self._open: dict[int, _Open] = {}
+        self._open: dict[int, EpisodeMeta] = {}  # the open episode of each instance
         self._layout = step_record_layout(self._step_channel)
         self._set_buffer(self._blank(0, _INITIAL_CAPACITY))  # (instances, capacity) step records
         self._length = np.zeros(0, dtype=np.int64)
@@ -147,12 +143,12 @@ class McapRecorder:
         if not 0 <= meta.index < 2**32:
             raise ValueError(f"EpisodeMeta.index must be in [0, 2**32), got {meta.index}")
         self._grow_instances(instance + 1)
-        self._open[instance] = _Open(meta)
+        self._open[instance] = meta
         self._length[instance] = 0
         self._open_ids = np.array(sorted(self._open), dtype=np.int64)
 
-    def log_step(self, t: float | np.ndarray, state: np.ndarray, force: np.ndarray, point: np.ndarray, reward: np.ndarray,
-                 q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray, success: np.ndarray,
+    def log_step(self, t: float | np.ndarray, state: np.ndarray, force: np.ndarray, point: np.ndarray,
+                 reward: np.ndarray, q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray, success: np.ndarray,
                  active: np.ndarray) -> None:
         """Append one control step for every instance with an open episode (arrays have a leading instance axis).
 
@@ -187,25 +183,25 @@ class McapRecorder:
         rows["active"] = active
         ids = self._open_ids
         at = self._length[ids]
-        self._buffer_bytes[ids, at] = self._rows.view(np.uint8).reshape(n, rows.itemsize)[ids]  # bytes: numpy copies records
-        # of a packed dtype one field at a time, raw bytes in one go
+        # copied as raw bytes: numpy copies records of a packed dtype one field at a time
+        self._buffer_bytes[ids, at] = rows.view(np.uint8).reshape(n, rows.itemsize)[ids]
         self._length[ids] = at + 1
         self._longest += 1
 
     def end_episode(self, instance: int, success: bool, chi: float) -> None:
         """Write the episode open on `instance` (its steps, viewer messages, Metadata record) and flush."""
-        episode = self._open.pop(instance, None)
-        if episode is None:
+        meta = self._open.pop(instance, None)
+        if meta is None:
             raise ValueError(f"no episode is open on instance {instance}")
         self._open_ids = np.array(sorted(self._open), dtype=np.int64)
         records = self._buffer[instance, : self._length[instance]]
-        meta = episode.meta
         start_ns = self._next_start_ns
         if len(records):
             index = np.arange(len(records))
             t = np.ascontiguousarray(records["t"])
             log_ns = (start_ns + np.round(np.maximum(t - t[0], 0.0) * 1e9)).astype(np.uint64)
-            records["episode"], records["instance"], records["step"], records["sequence"] = meta.index, instance, index, index
+            records["episode"], records["instance"] = meta.index, instance
+            records["step"], records["sequence"] = index, index
             records["log_time"], records["publish_time"] = log_ns, np.round(t * 1e9).clip(0).astype(np.uint64)
             per_chunk = max(1, CHUNK_TARGET_BYTES // (3 * self._layout.size))
             for lo in range(0, len(records), per_chunk):
@@ -225,8 +221,8 @@ class McapRecorder:
 
     def _blocks(self, records: np.ndarray) -> list[MessageBlock]:
         """The message blocks of consecutive step records of one episode (records are complete)."""
-        n = len(records)
-        blocks = [MessageBlock(self._step_channel, records["log_time"], records.tobytes(), np.full(n, records.itemsize))]
+        log_ns, lengths = np.ascontiguousarray(records["log_time"]), np.full(len(records), records.itemsize)
+        blocks = [MessageBlock(self._step_channel, log_ns, records.tobytes(), lengths)]
         if self.viewer_every:
             shown = records[records["step"] % self.viewer_every == 0]
             # aligned copies: numpy works far slower on the packed record fields than on plain arrays
@@ -245,20 +241,20 @@ class McapRecorder:
     def _grow_instances(self, n: int) -> None:
         if n <= len(self._buffer):
             return
-        buffer = self._blank(max(n, 2 * len(self._buffer)), self._buffer.shape[1])
-        buffer[: len(self._buffer)] = self._buffer
-        length = np.zeros(len(buffer), dtype=np.int64)
+        old = self._buffer_bytes
+        self._set_buffer(self._blank(max(n, 2 * len(old)), old.shape[1]))
+        self._buffer_bytes[: len(old)] = old
+        length = np.zeros(len(self._buffer), dtype=np.int64)
         length[: len(self._length)] = self._length
-        self._set_buffer(buffer)
         self._length = length
 
     def _grow_capacity(self) -> None:
         self._longest = int(self._length[self._open_ids].max()) if self._open else 0
         if self._longest < self._buffer.shape[1]:
             return
-        buffer = self._blank(len(self._buffer), 2 * self._buffer.shape[1])
-        buffer[:, : self._buffer.shape[1]] = self._buffer
-        self._set_buffer(buffer)
+        old = self._buffer_bytes
+        self._set_buffer(self._blank(len(old), 2 * old.shape[1]))
+        self._buffer_bytes[:, : old.shape[1]] = old
 
     def _set_buffer(self, buffer: np.ndarray) -> None:
         self._buffer = buffer

@@ -28,10 +28,8 @@ ARROW_RGBA = (0.9, 0.1, 0.1, 1.0)
 
 def viewer_schemas() -> dict[str, tuple[str, bytes]]:
     """Topic -> (schema name, FileDescriptorSet bytes) for the viewer channels."""
-    return {
-        TF_TOPIC: (FrameTransforms.DESCRIPTOR.full_name, build_file_descriptor_set(FrameTransforms).SerializeToString()),
-        FORCE_TOPIC: (SceneUpdate.DESCRIPTOR.full_name, build_file_descriptor_set(SceneUpdate).SerializeToString()),
-    }
+    return {topic: (cls.DESCRIPTOR.full_name, build_file_descriptor_set(cls).SerializeToString())
+            for topic, cls in ((TF_TOPIC, FrameTransforms), (FORCE_TOPIC, SceneUpdate))}
 
 
 def _vector3() -> FixedFields:

@@ -47,11 +47,12 @@ class ByteRows:
         width = max(1, (top.bit_length() + 6) // 7)
         if width == 1:  # one byte each: the common case for lengths and small counts
             return self._append(v.astype(np.uint8).reshape(self.n, 1), None, 1)
-        groups = (v[:, None] >> _SHIFTS[:width]) & np.uint64(0x7F)
+        shifted = v[:, None] >> _SHIFTS[:width]
+        groups = shifted & np.uint64(0x7F)
         if max(1, (bottom.bit_length() + 6) // 7) == width:  # every row `width` bytes: no mask
             groups[:, :-1] |= np.uint64(0x80)
             return self._append(groups.astype(np.uint8), None, width)
-        used = (v[:, None] >> _SHIFTS[:width]) != 0
+        used = shifted != 0
         used[:, 0] = True
         groups[:, :-1] |= used[:, 1:].astype(np.uint64) << np.uint64(7)
         return self._append(groups.astype(np.uint8), used, used.sum(axis=1))

@@ -5,7 +5,11 @@ budget for recording allows. This writer takes a block of T message records (bui
 per channel and writes them as one zstd chunk with its message indexes. The records and the summary follow the
 MCAP specification (https://mcap.dev/spec) and are written with `mcap.records`; the `mcap` readers and Foxglove
 read the files. Schemas, channels, metadata and attachments go straight to the data section outside chunks, so a
-streaming reader sees them before any chunk that uses them. `flush()` pushes everything written so far to the OS.
+streaming reader sees them before any chunk that uses them.
+
+Crash safety: mcap 1.6's `Writer.flush()` finishes the chunk in progress and flushes the stream (its source:
+`flush` -> `__finalize_chunk` -> stream flush), which is what DESIGN.md section 6 relies on. Here every chunk is
+complete when written, so `flush()` only has to push the stream to the OS.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from flexbench.recording.wire import MESSAGE_HEAD_SIZE, ByteRows, FixedFields, m
 
 MAGIC = b"\x89MCAP0\r\n"
 # A fast zstd level: compressing is the largest single cost of writing an episode, and on recorded env data level
-# -3 runs about twice as fast as level 1 for about 14 % more bytes (measured, see benchmarks/recording.py).
+# -3 runs about 1.6 times as fast as level 1 for about 14 % more bytes (benchmarks/recording.py measures both).
 COMPRESSION_LEVEL = -3
 PROFILE = "flexbench"
 LIBRARY = f"flexbench {__version__}"
