@@ -371,8 +371,9 @@ class ForceSpaceEnv:
             r = p - self.c[sl]
             ws[sl, 3:] = r - np.sum(r * h, axis=1, keepdims=True) * h
         if self.config.frame == "axis":
-            R = axis_frames(ws[sl], self.config.joint)
-            self.frame[sl] = R
+            if slots is not None or self.config.joint == "revolute":  # a prismatic frame is fixed per episode
+                self.frame[sl] = axis_frames(ws[sl], self.config.joint)
+            R = self.frame[sl]
             self.obs[sl, :3] = rotate(R, ws[sl, :3])
             self.obs[sl, 3:] = rotate(R, ws[sl, 3:])
         else:

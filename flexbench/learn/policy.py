@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from flexbench.envs.frames import axis_frames, rotate, rotate_back, unit
+from flexbench.envs.frames import axis_frames, cross, rotate, rotate_back, unit
 from flexbench.objects.model import FlexJointType
 
 POLICY_FILE = "policy.pt"
@@ -114,7 +114,7 @@ class AnalyticPolicy:
             revolute = np.abs(np.sum(h * v, axis=1)) < 0.5 * vn
         else:
             revolute = np.full(len(states), self.joint == "revolute")
-        f = np.where(revolute[:, None], unit(np.cross(h, v)), h)
+        f = np.where(revolute[:, None], unit(cross(h, v)), h)
         return f * self.max_force
 
 
