@@ -339,3 +339,31 @@ def test_record_command_on_every_backend(backend, tmp_path):
         assert "config.json" in names and sum(n.endswith("mobility.urdf") for n in names) == 13
         forces = np.concatenate([e.force for e in episodes])
         assert (np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9).all() and forces.std() > 0.5
+
+
+def test_record_command_with_a_trained_policy_folder(tmp_path):
+    """`--policy RUN` loads the run folder's network; row k's force is the policy's answer to row k-1's state."""
+    import torch
+
+    from flexbench.learn.policy import TwoHeadActor, load_policy, save_policy
+
+    run = tmp_path / "run"
+    run.mkdir()
+    torch.manual_seed(0)
+    save_policy(run, TwoHeadActor(6, (16, 16), 5.0))
+    card = {"env": {"joint": "revolute", "frame": "axis", "max_force": 5.0},
+            "network": {"kind": "two-head", "hidden": [16, 16]}}
+    (run / "run_card.json").write_text(json.dumps(card))
+    path = tmp_path / "policy.mcap"
+    result = CliRunner().invoke(app, ["record", "--policy", str(run), "--episodes", "3", "--episode-steps", "12",
+                                      "--num-envs", "2", "--viewer-every", "3", "--out", str(path)])
+    assert result.exit_code == 0, result.output
+    policy = load_policy(run)
+    with McapEpisodes(path) as episodes:
+        assert len(episodes) == 3 and {i.meta.joint_type for i in episodes.infos} == {"revolute"}
+        for episode in episodes:
+            assert np.allclose(episode.force[1:], policy.act(episode.state[:-1]))
+    assert validate(path) == []
+    bad = CliRunner().invoke(app, ["record", "--policy", str(tmp_path), "--out", str(tmp_path / "x.mcap")])
+    assert bad.exit_code == 2 and "not a training run folder" in bad.output
+    assert not (tmp_path / "x.mcap").exists()

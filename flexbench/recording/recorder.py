@@ -22,8 +22,6 @@ File layout (all documented choices):
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
 from dataclasses import dataclass, fields
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -31,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from flexbench import __version__
 from flexbench.recording.schema import (
     EPISODE_METADATA,
     RUN_METADATA,
@@ -48,7 +45,7 @@ from flexbench.recording.writer import McapWriter, MessageBlock
 EPISODE_GAP_NS = 1_000_000_000
 CHUNK_TARGET_BYTES = 4 * 2**20
 _INITIAL_CAPACITY = 256
-_DEPENDENCIES = ("numpy", "mcap", "foxglove-schemas-protobuf", "protobuf", "zstandard", "torch", "gymnasium")
+_RECORDING_LIBRARIES = ("mcap", "foxglove-schemas-protobuf", "protobuf", "zstandard", "pyarrow")
 _MEDIA_TYPES = {".urdf": "application/xml", ".xml": "application/xml", ".json": "application/json",
                 ".yaml": "application/yaml", ".yml": "application/yaml", ".txt": "text/plain"}
 
@@ -66,29 +63,18 @@ class EpisodeMeta:
     joint_type: str
 
 
-def git_commit() -> str:
-    """The commit of the flexbench checkout, 'unknown' outside a git work tree (with '+dirty' for local edits)."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5)
-    except (OSError, subprocess.TimeoutExpired):
-        return "unknown"
-    if commit.returncode != 0:
-        return "unknown"
-    return commit.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-
-
 def run_metadata(run_meta: dict[str, Any], viewer_every: int) -> dict[str, str]:
-    """The `flexbench.run` record: versions and commit, then the caller's fields (non-strings as JSON)."""
-    out = {"flexbench_version": __version__, "python_version": platform.python_version(), "git_commit": git_commit(),
-           "step_schema": f"{STEP_SCHEMA_NAME} v{STEP_SCHEMA_VERSION}", "viewer_every": str(viewer_every)}
-    for name in _DEPENDENCIES:
+    """The `flexbench.run` record: versions and git commit (flexbench.learn.run.versions plus the recording
+    libraries), the step schema, then the caller's fields (non-strings as JSON)."""
+    from flexbench.learn.run import versions
+
+    out = {f"{name}_version" if name != "git_commit" else name: value for name, value in versions().items()}
+    for name in _RECORDING_LIBRARIES:
         try:
             out[f"{name}_version"] = version(name)
         except PackageNotFoundError:
             out[f"{name}_version"] = "not installed"
+    out.update(step_schema=f"{STEP_SCHEMA_NAME} v{STEP_SCHEMA_VERSION}", viewer_every=str(viewer_every))
     for key, value in run_meta.items():
         out[str(key)] = value if isinstance(value, str) else json.dumps(value, sort_keys=True, default=str)
     return out
