@@ -3,6 +3,7 @@ flexbench's reader, mcap's own readers and the protobuf schemas Foxglove decodes
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from pathlib import Path
@@ -367,3 +368,45 @@ def test_record_command_with_a_trained_policy_folder(tmp_path):
     bad = CliRunner().invoke(app, ["record", "--policy", str(tmp_path), "--out", str(tmp_path / "x.mcap")])
     assert bad.exit_code == 2 and "not a training run folder" in bad.output
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_file_structure_follows_the_mcap_spec(synthetic):
+    """flexbench writes MCAP itself: check the footer CRC, chunk indexes and message indexes byte by byte."""
+    import struct
+    import zlib
+
+    import zstandard
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import MessageIndex
+
+    path, _ = synthetic
+    data = path.read_bytes()
+    assert data[:8] == data[-8:] == b"\x89MCAP0\r\n"
+    footer = len(data) - 8 - 29
+    opcode, length, summary_start, summary_offset_start, crc = struct.unpack_from("<BQQQI", data, footer)
+    assert (opcode, length) == (0x02, 20)
+    assert crc == zlib.crc32(data[summary_start : footer + 1 + 8 + 16])
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    for index in summary.chunk_indexes:
+        start = index.chunk_start_offset
+        opcode, length = struct.unpack_from("<BQ", data, start)
+        assert opcode == 0x06 and 9 + length == index.chunk_length
+        begin, end, size, chunk_crc = struct.unpack_from("<QQQI", data, start + 9)
+        assert (begin, end, size) == (index.message_start_time, index.message_end_time, index.uncompressed_size)
+        compressed = data[start + index.chunk_length - index.compressed_size : start + index.chunk_length]
+        payload = zstandard.ZstdDecompressor().decompress(compressed, max_output_size=size)
+        assert len(payload) == size and zlib.crc32(payload) == chunk_crc
+        first_index = start + index.chunk_length
+        assert min(index.message_index_offsets.values()) == first_index
+        total = 0
+        for channel_id, offset in index.message_index_offsets.items():
+            opcode, length = struct.unpack_from("<BQ", data, offset)
+            assert opcode == 0x07
+            entries = MessageIndex.read(ReadDataStream(io.BytesIO(data[offset + 9 : offset + 9 + length])))
+            assert entries.channel_id == channel_id
+            for log_time, at in entries.records:
+                op, _, channel, _, log = struct.unpack_from("<BQHIQ", payload, at)
+                assert (op, channel, log) == (0x05, channel_id, log_time)
+            total += 9 + length
+        assert total == index.message_index_length

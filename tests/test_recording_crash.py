@@ -19,7 +19,7 @@ from test_recording import assert_episode_equal, record_synthetic
 
 TESTS = Path(__file__).resolve().parent
 # Long, staggered episodes on 3 instances: far more than a test waits for, so the kill always lands mid-run.
-LENGTHS = [[30 + 7 * k for k in range(60)], [45, 3, 80] * 20, [12 + 5 * (k % 9) for k in range(60)]]
+LENGTHS = [[30 + 7 * k for k in range(25)], [45, 3, 80] * 8, [12 + 5 * (k % 9) for k in range(25)]]
 CHILD = f"""
 import sys
 sys.path.insert(0, {str(TESTS)!r})
