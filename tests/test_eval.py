@@ -127,3 +127,24 @@ def test_parse_angle():
     assert parse_angle("0.5pi") == pytest.approx(math.pi / 2)
     assert parse_angle("0.3") == pytest.approx(0.3)
     assert np.isfinite(parse_angle("2*pi"))
+
+
+def test_recorder_receives_every_evaluation_episode_with_unique_indices():
+    class Recorder:
+        def __init__(self):
+            self.indices, self.ended = [], 0
+
+        def begin_episode(self, instance, meta):
+            self.indices.append(meta.index)
+
+        def log_step(self, *args):
+            pass
+
+        def end_episode(self, instance, success, chi):
+            self.ended += 1
+
+    rec = Recorder()
+    objects = [make_drawer(), make_door()]
+    evaluate_policy(AnalyticPolicy(), objects, EvalConfig(trials=3, seeds=2), backend=FakeBackend, recorder=rec)
+    assert rec.ended == len(rec.indices) == 2 * 3 * 2
+    assert sorted(rec.indices) == list(range(12))

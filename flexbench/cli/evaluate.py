@@ -57,6 +57,7 @@ def evaluate(
     from flexbench.objects.mesh import ObjectError
     from flexbench.objects.loader import load_object
     from flexbench.objects.splits import SplitError, load_split
+    from flexbench.transfer import policy_method
 
     import torch
 

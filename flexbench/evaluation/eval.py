@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -78,13 +78,14 @@ def evaluate_policy(
     backend: Callable[[], Backend] | None = None,
     progress: Callable[[int], None] | None = None,
     categories: list[str] | None = None,
-    recorder: object | None = None,
+    recorder: Any = None,
 ) -> EvalRun:
     """Run `config.seeds` x `config.trials` episodes on every object whose joint type the policy handles.
     `backend` builds a fresh backend per scene (default: the registered `config.backend`); `progress(n)` is
     called after each seed of each scene with the number of episodes done; `categories` override the objects';
-    `recorder` (an McapRecorder) receives every episode."""
+    `recorder` (an McapRecorder) receives every episode, numbered across scenes."""
     run = EvalRun(objects, categories if categories is not None else [o.category for o in objects])
+    episodes = 0
     for joint in ("prismatic", "revolute"):
         if policy.joint not in (None, joint):
             continue
@@ -97,7 +98,7 @@ def evaluate_policy(
                             yaw_range=(-config.yaw_range, config.yaw_range), gravity=config.gravity)
         env = ForceSpaceEnv([objects[i] for i in chosen], env_cfg,
                             backend() if backend is not None else config.backend, slot_objects=slot_objects)
-        env.recorder = recorder
+        env.recorder, env.episodes_started = recorder, episodes
         try:
             run.sim_version = env.backend.simulator_version()
             for s in range(config.seeds):
@@ -115,6 +116,7 @@ def evaluate_policy(
                 if progress is not None:
                     progress(len(slot_objects))
         finally:
+            episodes = env.episodes_started
             env.close()
     return run
 
