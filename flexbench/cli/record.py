@@ -29,6 +29,7 @@ def record(
     """Roll a policy out in the force-space env and record every episode to one MCAP file.
 
     Exit code 0 on success, 2 on bad input (backend, policy, split)."""
+    from rich.console import Console
     from rich.progress import Progress
 
     from flexbench.backends import BackendError
@@ -43,7 +44,7 @@ def record(
                           episode_steps=episode_steps, viewer_every=viewer_every)
     try:
         objects = load_split_objects(manifest, split, partnet_root)
-        with Progress(transient=True) as bar:
+        with Progress(transient=True, console=Console(stderr=True)) as bar:
             task = bar.add_task(f"recording on {backend}", total=episodes)
             written = run(config, objects, out, progress=lambda n: bar.advance(task, n))
     except (BackendError, EnvConfigError, PolicyError, ObjectError, SplitError, OSError) as exc:
