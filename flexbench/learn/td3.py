@@ -5,6 +5,11 @@ clipped at 1 N, policy delay 2, 400-300 actor and critics. Noise is absolute, in
 authors' code; `policy_noise_schedule` optionally lowers the target noise per curriculum stage (the code: 1, 0.4,
 0.2, 0.1). `updates_per_step` gradient steps are taken per batched env step (the code: about one per 24 transitions,
 i.e. one per step of 24 envs).
+
+Two additions of flexbench's, both in TD3Config: `learning_starts` random-force transitions before the first update,
+and `direction_penalty`, a small L2 term on the direction head's pre-tanh output in the actor loss. Without it the
+normalised direction drifts into tanh's saturated corners (every component +-1, e.g. (1, 1, -1)/sqrt(3)), where
+its gradient vanishes and the actor stops turning towards the axis (measured: chi stalls near 0.6).
 """
 
 from __future__ import annotations
