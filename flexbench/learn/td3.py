@@ -9,7 +9,8 @@ i.e. one per step of 24 envs).
 Two additions of flexbench's, both in TD3Config: `learning_starts` random-force transitions before the first update,
 and `direction_penalty`, a small L2 term on the direction head's pre-tanh output in the actor loss. Without it the
 normalised direction drifts into tanh's saturated corners (every component +-1, e.g. (1, 1, -1)/sqrt(3)), where
-its gradient vanishes and the actor stops turning towards the axis (measured: chi stalls near 0.6).
+its gradient vanishes and the actor stops turning towards the axis for hundreds of updates (seen in flexbench's
+runs; with the term, convergence takes fewer env steps).
 """
 
 from __future__ import annotations
