@@ -188,7 +188,10 @@ def test_episodes_are_monotonic_and_separate_in_log_time(synthetic):
 
 
 def test_a_killed_file_streams_every_flushed_episode(tmp_path):
-    """What DESIGN.md measured: a writer that never finishes leaves what it flushed readable straight through."""
+    """What DESIGN.md measured: a writer that never finishes leaves what it flushed readable straight through.
+    Step messages are flushed at every episode end, viewer messages in batches; recover rebuilds the latter."""
+    from flexbench.recording.recover import recover
+
     path = tmp_path / "open.mcap"
     rec = McapRecorder(path, {})
     rng = np.random.default_rng(1)
@@ -202,8 +205,29 @@ def test_a_killed_file_streams_every_flushed_episode(tmp_path):
         with pytest.raises(EndOfFile):  # mcap's streaming reader stops at the missing footer
             for item in NonSeekingReader(f).iter_messages(log_time_order=False):
                 messages.append(item)
-    assert len(messages) == 3 * 10 * 3
+    assert [channel.topic for _, channel, _ in messages] == ["/flexbench/step"] * 30
+    report = recover(path, tmp_path / "good.mcap")
+    assert report.kept == [0, 1, 2] and validate(tmp_path / "good.mcap") == []
     rec.close()
+    with open(path, "rb") as f:
+        assert len(list(make_reader(f).iter_messages())) == 3 * 10 * 3
+
+
+def test_recover_rebuilds_the_viewer_messages_the_recorder_wrote(synthetic, tmp_path):
+    from flexbench.recording.recover import recover
+
+    path, expected = synthetic
+    report = recover(path, tmp_path / "copy.mcap")
+    assert sorted(report.kept) == sorted(expected)
+    decoded = {}
+    for name in (path, tmp_path / "copy.mcap"):
+        with open(name, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            decoded[name] = sorted(((c.topic, m.log_time, m.publish_time, m.sequence, d.SerializeToString())
+                                    for _, c, m, d in reader.iter_decoded_messages()), key=lambda x: x[:2])
+    original, rebuilt = decoded.values()
+    assert len(original) == len(rebuilt)
+    assert original == rebuilt
 
 
 def test_viewer_every_thins_the_viewer_topics(tmp_path):

@@ -8,7 +8,10 @@ record and flushes, so a process killed at any point loses only episodes that ha
 File layout (all documented choices):
 - `/flexbench/step`, `flexbench.Step` v1 (see `flexbench.recording.schema`): one message per step.
 - `/tf` (`foxglove.FrameTransforms`) and `/flexbench/force` (`foxglove.SceneUpdate` arrow) every `viewer_every`-th
-  step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`.
+  step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`. They are derived
+  data: the recorder encodes them `VIEWER_BATCH_STEPS` steps at a time (several episodes per chunk), after the
+  episodes' own chunks, so their per-episode cost is shared; after a kill, `recover` rebuilds the missing ones
+  from the step records.
 - log_time (ns) = the episode's offset + (t - t of its first step) in simulated ns (never before the offset).
   Episodes are written one after another on a single file clock: each starts `EPISODE_GAP_NS` after the previous
   one's last message, so times are monotonic within a file and episodes never overlap. publish_time = the env's
@@ -39,11 +42,13 @@ from flexbench.recording.schema import (
     step_file_descriptor_set,
     step_record_layout,
 )
-from flexbench.recording.viewer import FORCE_TOPIC, TF_TOPIC, viewer_messages, viewer_schemas
+from flexbench.recording.viewer import viewer_blocks, viewer_schemas
 from flexbench.recording.writer import McapWriter, MessageBlock
 
 EPISODE_GAP_NS = 1_000_000_000
 CHUNK_TARGET_BYTES = 4 * 2**20
+VIEWER_BATCH_STEPS = 4096  # viewer messages are written for this many steps at a time
+_VIEWER_FIELDS = ("log_time", "publish_time", "step", "link_pose", "force", "point")
 _INITIAL_CAPACITY = 256
 _RECORDING_LIBRARIES = ("mcap", "foxglove-schemas-protobuf", "protobuf", "zstandard", "pyarrow")
 _MEDIA_TYPES = {".urdf": "application/xml", ".xml": "application/xml", ".json": "application/json",
@@ -116,6 +121,8 @@ class McapRecorder:
         self._open_ids = np.zeros(0, dtype=np.int64)
         self._longest = 0  # upper bound on the length of any open episode
         self._next_start_ns = 0
+        self._viewer_pending: list[tuple[np.ndarray, ...]] = []  # viewer inputs of episodes not yet shown
+        self._viewer_pending_steps = 0
         self._closed = False
         self.episodes_written = 0
 
@@ -189,9 +196,12 @@ class McapRecorder:
             records["episode"], records["instance"] = meta.index, instance
             records["step"], records["sequence"] = index, index
             records["log_time"], records["publish_time"] = log_ns, np.round(t * 1e9).clip(0).astype(np.uint64)
-            per_chunk = max(1, CHUNK_TARGET_BYTES // (3 * self._layout.size))
+            per_chunk = max(1, CHUNK_TARGET_BYTES // self._layout.size)
             for lo in range(0, len(records), per_chunk):
-                self._writer.add_chunk(self._blocks(records[lo : lo + per_chunk]))
+                chunk = records[lo : lo + per_chunk]
+                lengths = np.full(len(chunk), chunk.itemsize)
+                self._writer.add_chunk([MessageBlock(self._step_channel, np.ascontiguousarray(chunk["log_time"]),
+                                                     chunk.tobytes(), lengths)])
             end_ns = int(log_ns.max())
         else:
             end_ns = start_ns
@@ -204,20 +214,24 @@ class McapRecorder:
         self.episodes_written += 1
         if not self._open:
             self._longest = 0
-
-    def _blocks(self, records: np.ndarray) -> list[MessageBlock]:
-        """The message blocks of consecutive step records of one episode (records are complete)."""
-        log_ns, lengths = np.ascontiguousarray(records["log_time"]), np.full(len(records), records.itemsize)
-        blocks = [MessageBlock(self._step_channel, log_ns, records.tobytes(), lengths)]
-        if self.viewer_every:
+        if self.viewer_every and len(records):
             shown = records[records["step"] % self.viewer_every == 0]
             # aligned copies: numpy works far slower on the packed record fields than on plain arrays
-            log, pub, seq = (np.ascontiguousarray(shown[k]) for k in ("log_time", "publish_time", "step"))
-            pose, force, point = (np.ascontiguousarray(shown[k]) for k in ("link_pose", "force", "point"))
-            tf, arrows = viewer_messages(log, pose, force, point)
-            blocks.append(MessageBlock.encode(self._viewer_channels[TF_TOPIC], log, pub, tf, seq))
-            blocks.append(MessageBlock.encode(self._viewer_channels[FORCE_TOPIC], log, pub, arrows, seq))
-        return blocks
+            self._viewer_pending.append(tuple(np.ascontiguousarray(shown[f]) for f in _VIEWER_FIELDS))
+            self._viewer_pending_steps += len(shown)
+            if self._viewer_pending_steps >= VIEWER_BATCH_STEPS:
+                self._write_viewer()
+
+    def _write_viewer(self) -> None:
+        """Encode and write the viewer messages of every episode ended since the last batch."""
+        if not self._viewer_pending:
+            return
+        columns = [np.concatenate(parts) for parts in zip(*self._viewer_pending)]
+        self._viewer_pending, self._viewer_pending_steps = [], 0
+        for lo in range(0, len(columns[0]), VIEWER_BATCH_STEPS):
+            self._writer.add_chunk(viewer_blocks(self._viewer_channels, *(c[lo : lo + VIEWER_BATCH_STEPS]
+                                                                         for c in columns)))
+        self._writer.flush()
 
     # ---- buffers -------------------------------------------------------------------------------------------
     def _blank(self, *shape: int) -> np.ndarray:
@@ -254,6 +268,7 @@ class McapRecorder:
         self._closed = True
         self._open.clear()
         try:
+            self._write_viewer()
             self._writer.finish()
         finally:
             self._file.close()

@@ -5,6 +5,7 @@
   point, pointing along the applied force, `ARROW_M_PER_N` metres long per newton.
 Both carry the message's log time as their timestamp. The recorder writes them every `viewer_every`-th step.
 Only the timestamp varies in length, so each message is a short variable head plus a `FixedFields` tail.
+The messages are a function of the step records alone, so `recover` can rebuild them.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from flexbench.recording.wire import ByteRows, FixedFields, pb_message, pb_timestamp
+from flexbench.recording.writer import MessageBlock
 
 TF_TOPIC = "/tf"
 FORCE_TOPIC = "/flexbench/force"
@@ -100,3 +102,11 @@ def viewer_messages(log_ns: np.ndarray, link_pose: np.ndarray, force: np.ndarray
     values.update({f"arrow.pose.r.{k}": q[:, i] for i, k in zip((1, 2, 3, 0), "xyzw")})
     values.update({"arrow.shaft_length": 0.8 * length, "arrow.head_length": 0.2 * length})
     return transforms, _stamped(2, stamp, _ENTITY_TAIL.encode(n, values))
+
+
+def viewer_blocks(channels: dict[str, int], log_ns: np.ndarray, publish_ns: np.ndarray, sequence: np.ndarray,
+                  link_pose: np.ndarray, force: np.ndarray, point: np.ndarray) -> list[MessageBlock]:
+    """The `/tf` and `/flexbench/force` message blocks of some steps, on the given channel ids."""
+    tf, arrows = viewer_messages(log_ns, link_pose, force, point)
+    return [MessageBlock.encode(channels[TF_TOPIC], log_ns, publish_ns, tf, sequence),
+            MessageBlock.encode(channels[FORCE_TOPIC], log_ns, publish_ns, arrows, sequence)]
