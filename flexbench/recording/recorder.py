@@ -215,10 +215,10 @@ class McapRecorder:
         if not self._open:
             self._longest = 0
         if self.viewer_every and len(records):
-            shown = records[records["step"] % self.viewer_every == 0]
+            shown = slice(None, None, self.viewer_every)  # steps 0, k, 2k, ...
             # aligned copies: numpy works far slower on the packed record fields than on plain arrays
-            self._viewer_pending.append(tuple(np.ascontiguousarray(shown[f]) for f in _VIEWER_FIELDS))
-            self._viewer_pending_steps += len(shown)
+            self._viewer_pending.append(tuple(np.ascontiguousarray(records[f][shown]) for f in _VIEWER_FIELDS))
+            self._viewer_pending_steps += len(self._viewer_pending[-1][0])
             if self._viewer_pending_steps >= VIEWER_BATCH_STEPS:
                 self._write_viewer()
 
