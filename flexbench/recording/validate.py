@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import math
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -59,16 +61,19 @@ def validate(path: str | Path) -> list[str]:
         total = sum(i.length for i in infos)
         if counts.get(step_channel, 0) != total:
             problems.append(f"{counts.get(step_channel, 0)} step messages, the episode records add up to {total}")
+        by_offset = {c.chunk_start_offset: c for c in summary.chunk_indexes}
+        # viewer chunks span several episodes: keep the last few decompressed
+        chunk_messages = functools.lru_cache(maxsize=4)(lambda offset: file.chunk_messages(by_offset[offset]))
         for info in infos:
-            problems += _check_episode(path, file, info, step_channel, viewer_every, channel_of)
+            problems += _check_episode(path, file, chunk_messages, info, step_channel, viewer_every, channel_of)
     return problems
 
 
 def _check_episode_table(infos: list[EpisodeInfo]) -> list[str]:
     problems = []
-    indices = [i.meta.index for i in infos]
-    if len(set(indices)) != len(indices):
-        problems.append(f"episode indices repeat: {sorted(k for k in set(indices) if indices.count(k) > 1)}")
+    repeated = sorted(k for k, n in Counter(i.meta.index for i in infos).items() if n > 1)
+    if repeated:
+        problems.append(f"episode indices repeat: {repeated}")
     for before, after in zip(infos, infos[1:]):
         if after.start_time_ns <= before.end_time_ns:
             problems.append(f"episodes {before.meta.index} and {after.meta.index} overlap in log time")
@@ -92,13 +97,13 @@ def _count_messages(path: Path, file: McapFile, problems: list[str]) -> dict[int
     return counts
 
 
-def _check_episode(path: Path, file: McapFile, info: EpisodeInfo, step_channel: int, viewer_every: int,
-                   channel_of: dict) -> list[str]:
+def _check_episode(path: Path, file: McapFile, chunk_messages, info: EpisodeInfo, step_channel: int,
+                   viewer_every: int, channel_of: dict) -> list[str]:
     where = f"episode {info.meta.index}"
     chunks = [c for c in file.summary.chunk_indexes
               if c.message_start_time <= info.end_time_ns and c.message_end_time >= info.start_time_ns]
     try:
-        messages = [m for c in chunks for m in file.chunk_messages(c)]
+        messages = [m for c in chunks for m in chunk_messages(c.chunk_start_offset)]
         arrays = episode_arrays(path, info, messages, step_channel)
     except DatasetError as exc:
         return [str(exc).removeprefix(f"{path}: ")]
