@@ -4,16 +4,20 @@ PyBullet prints nothing. Behaviour shared by every backend lives in test_backend
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from flexbench.backends import SimConfig, make_backend
+from flexbench.backends import BackendError, SimConfig, make_backend
+from flexbench.backends.base import SCALAR_CHECK_MAX
 from flexbench.backends.consistency import joint_axes, opening_directions
 from flexbench.geometry import transform_points
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec
 from flexbench_pybullet import PybulletBackend, bare_step_rate
+from flexbench_pybullet.backend import generalized_force
+from flexbench_pybullet.limits import JointLimit
 from flexbench_pybullet.quiet import pybullet  # imported without its banner
 from flexbench_pybullet.scene import OBJECT_GROUP, ROBOT_GROUP, TARGET_LINK
 
@@ -179,3 +183,53 @@ def test_rebuild_replaces_the_scene() -> None:
 def test_bare_step_rate_runs_the_same_scene() -> None:
     rate = bare_step_rate([cabinet("prismatic"), cabinet("revolute")], np.zeros((2, 4)), 5, np.array([1.0, 0.0, 0.0]))
     assert np.isfinite(rate) and rate > 0.0
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute"])
+def test_generalized_force_is_the_force_along_the_point_motion(kind: str) -> None:
+    """F . dp/dq, with dp/dq from the (moved) base pose, matches a central difference of the handle's world path
+    (q +- 0.01: PyBullet reports link positions to float32 precision)."""
+    obj = cabinet(kind)
+    local = obj.handle_points[0]
+    force = np.array([3.0, -2.0, 1.5])
+    q, eps = 0.2, 1e-2
+    with make_backend("pybullet") as b:
+        b.build([obj], POSE)
+        b.set_base_poses(np.array([0]), np.array([[-1.0, 2.0, 0.3, 2.2]]))
+        handle = []
+        for value in (q - eps, q + eps, q):
+            b.set_joint_state(np.array([0]), np.array([value]))
+            handle.append(transform_points(b.link_poses(), local)[0])
+        tau = generalized_force(b._dp_dq[0], force.tolist(), handle[2].tolist())
+    assert tau == pytest.approx(force @ (handle[1] - handle[0]) / (2 * eps), rel=1e-4)
+
+
+def test_a_joint_without_both_limits_is_never_guarded() -> None:
+    """PyBullet gets no limit row unless both limits are finite, so there is no limit for the guard to hand over to."""
+    sm = cabinet("prismatic").sim_model()
+    assert JointLimit.from_model(sm, 0.0, 0.05, 25) is not None
+    for lower, upper in ((-np.inf, np.inf), (0.0, np.inf), (-np.inf, 0.4)):
+        assert JointLimit.from_model(dataclasses.replace(sm, lower=lower, upper=upper), 0.0, 0.05, 25) is None
+
+
+@pytest.mark.parametrize("n", [1, SCALAR_CHECK_MAX + 1])
+def test_apply_force_rejects_bad_input_on_both_check_paths(n: int) -> None:
+    """Small scenes are checked on Python floats, larger ones with numpy: the same input gets the same answer."""
+    objects = [cabinet("prismatic" if i % 2 else "revolute") for i in range(n)]
+    poses = np.array([[3.0 * i, 0.0, 0.0, 0.1 * i] for i in range(n)])
+    with make_backend("pybullet") as b:
+        b.build(objects, poses)
+        points = b.link_poses()[:, :3].copy()
+        forces = np.ones((n, 3))
+        b.apply_force(forces, points)
+        k = n - 1
+        for bad_force, bad_point in ((np.nan, 0.0), (np.inf, 0.0), (0.0, np.nan), (0.0, -np.inf)):
+            f, p = forces.copy(), points.copy()
+            f[k, 1] += bad_force
+            p[k, 2] += bad_point
+            with pytest.raises(BackendError, match=rf"non-finite force or point for instance\(s\) \[{k}\]"):
+                b.apply_force(f, p)
+        far = points.copy()
+        far[k] += [0.0, 2.0, 0.0]
+        with pytest.raises(BackendError, match=f"application point .* of instance {k} is 2.000 m from target link"):
+            b.apply_force(forces, far)

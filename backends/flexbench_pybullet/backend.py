@@ -22,7 +22,7 @@ import numpy as np
 from flexbench.backends.base import Backend, BackendError, SimConfig
 from flexbench.geometry import quat_rotate, transform_points
 from flexbench.objects.model import ArticulatedObject, SimModel
-from flexbench_pybullet.limits import JointLimits, braking_torque
+from flexbench_pybullet.limits import JointLimit
 from flexbench_pybullet.quiet import pybullet, quiet_c_output
 from flexbench_pybullet.scene import TARGET_LINK, ShapeCache, create_instance, yaw_quat_xyzw
 
@@ -55,20 +55,18 @@ class PybulletBackend(Backend):
         pybullet.setGravity(*self.config.gravity_vector, physicsClientId=self._client)
 
     def _allocate(self, models: list[SimModel]) -> None:
-        """Per-instance constants and the preallocated read/force buffers of a scene of `models`."""
+        """Per-instance constants and the preallocated read buffers of a scene of `models`."""
         n = len(models)
         self._axis = np.array([m.axis for m in models]).reshape(n, 3)
         self._revolute = np.array([m.joint_type == "revolute" for m in models], dtype=bool)
-        self._limits = JointLimits.from_models(
-            models, -self.config.gravity_vector[2], self.config.control_dt, self.config.substeps
-        )
-        self._dp_dq_linear, self._dp_dq_offset = np.zeros((n, 3, 3)), np.zeros((n, 3))
+        gravity, duration, substeps = -self.config.gravity_vector[2], self.config.control_dt, self.config.substeps
+        self._joint_limits = [JointLimit.from_model(m, gravity, duration, substeps) for m in models]
+        self._dp_dq: list[list[float]] = [[0.0] * 6 for _ in models]
+        self._no_forces: list[list[float]] = [[0.0] * 3 for _ in models]
+        self._forces, self._points = self._no_forces, self._no_forces
         self._q = np.zeros(n)
         self._qd = np.zeros(n)
         self._pose = np.zeros((n, 7))
-        self._xyzw = np.zeros((n, 4))
-        self._force = np.zeros((n, 3))
-        self._point = np.zeros((n, 3))
 
     def _build(self, objects: list[ArticulatedObject], poses: np.ndarray) -> None:
         models = []
@@ -100,64 +98,62 @@ class PybulletBackend(Backend):
         self._refresh(ids.tolist())
 
     def _apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
-        self._force[:] = forces
-        self._point[:] = points
+        self._forces, self._points = forces.tolist(), points.tolist()
 
     def step(self) -> None:
         """Advance one control step: the held forces are re-applied before each of the `substeps` substeps, and
-        instances that could arrive at a joint limit get the speculative stop of flexbench_pybullet.limits."""
-        tau = self._generalized_forces()
-        lim, dt = self._limits, self.config.timestep
-        guarded = [
-            (self._bodies[i], *map(float, (tau[i], lim.inertia[i], lim.damping[i], lim.lower[i], lim.upper[i])))
-            for i in lim.arriving(self._q, self._qd, tau)
-        ]
-        held = [(b, f, p) for b, f, p in zip(self._bodies, self._force.tolist(), self._point.tolist()) if any(f)]
+        instances that could arrive at a joint limit get the speculative stop of flexbench_pybullet.limits.
+        PyBullet's API is per body, so the per-instance bookkeeping runs in the same per-body loop on floats."""
+        held, guarded = [], []
+        state = zip(self._q.tolist(), self._qd.tolist(), self._dp_dq, self._joint_limits)
+        for body, force, point, (q, qd, dp_dq, limit) in zip(self._bodies, self._forces, self._points, state):
+            tau = 0.0
+            if any(force):
+                held.append((body, force, point))
+                tau = generalized_force(dp_dq, force, point)
+            if limit is not None and limit.arriving(q, qd, tau):
+                guarded.append((body, tau, limit))
+        self._forces = self._no_forces
         apply, world, client = pybullet.applyExternalForce, pybullet.WORLD_FRAME, self._client
         for _ in range(self.config.substeps):
             for body, force, point in held:
                 apply(body, TARGET_LINK, force, point, world, physicsClientId=client)
-            for body, t, inertia, damping, lower, upper in guarded:
-                q, v = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
-                brake = braking_torque(q, v, t, inertia, damping, lower, upper, dt)
-                if brake:
-                    pybullet.setJointMotorControl2(
-                        body, TARGET_LINK, pybullet.TORQUE_CONTROL, force=brake, physicsClientId=client
-                    )
+            if guarded:
+                self._brake(guarded)
             pybullet.stepSimulation(physicsClientId=client)
-        self._force[:] = 0.0
         self._refresh()
 
-    def _generalized_forces(self) -> np.ndarray:
-        """(N,) constant generalized force F . dp/dq of each held world force F at its world point p."""
-        dp_dq = (self._dp_dq_linear @ self._point[:, :, None])[:, :, 0] + self._dp_dq_offset
-        return np.einsum("ij,ij->i", dp_dq, self._force)
+    def _brake(self, guarded: list[tuple[int, float, JointLimit]]) -> None:
+        """Before a substep: apply the braking torque of each guarded (body, generalized force, limit) whose free
+        step would cross its limit (flexbench_pybullet.limits)."""
+        client, dt = self._client, self.config.timestep
+        for body, tau, limit in guarded:
+            q, v = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
+            brake = limit.braking_torque(q, v, tau, dt)
+            if brake:
+                pybullet.setJointMotorControl2(
+                    body, TARGET_LINK, pybullet.TORQUE_CONTROL, force=brake, physicsClientId=client
+                )
 
     def _refresh_axes(self) -> None:
-        """dp/dq = L p + b of a world point p on each target link: the world axis a (prismatic: L = 0, b = a) or
-        a x (p - o) about the axis through the link origin o (revolute: L = [a]x, b = -a x o). Constant for a
-        welded base, so recomputed only when a base pose changes."""
+        """dp/dq = a x p + b of a world point p on each target link: a = 0, b = the world axis (prismatic) or a =
+        the world axis, b = -a x o about the axis through the link origin o (revolute). Constant for a welded base,
+        so recomputed only when a base pose changes."""
         axis = quat_rotate(self._pose[:, 3:], self._axis)
         rev = self._revolute[:, None]
-        skew = np.cross(axis[:, None, :], np.eye(3)).transpose(0, 2, 1)  # skew[n] @ p == axis[n] x p
-        self._dp_dq_linear = np.where(rev[:, :, None], skew, 0.0)
-        self._dp_dq_offset = np.where(rev, -np.cross(axis, self._pose[:, :3]), axis)
+        linear = np.where(rev, axis, 0.0)
+        offset = np.where(rev, -np.cross(axis, self._pose[:, :3]), axis)
+        self._dp_dq = np.hstack([linear, offset]).tolist()
 
     def _refresh(self, ids: list[int] | None = None) -> None:
         """Read the joint state and target-link frame pose of instances `ids` (default all) into the preallocated
-        buffers (quaternion xyzw -> wxyz)."""
-        client, rows = self._client, slice(None) if ids is None else ids
-        bodies = self._bodies if ids is None else [self._bodies[i] for i in ids]
-        if not bodies:
-            return
-        joints = [pybullet.getJointState(b, TARGET_LINK, physicsClientId=client) for b in bodies]
-        links = [pybullet.getLinkState(b, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client) for b in bodies]
-        self._q[rows] = [j[0] for j in joints]
-        self._qd[rows] = [j[1] for j in joints]
-        self._pose[rows, :3] = [link[4] for link in links]
-        self._xyzw[rows] = [link[5] for link in links]
-        self._pose[rows, 3] = self._xyzw[rows, 3]
-        self._pose[rows, 4:] = self._xyzw[rows, :3]
+        buffers, element by element (quaternion xyzw -> wxyz)."""
+        client, q, qd, pose = self._client, self._q, self._qd, self._pose
+        for i in range(len(self._bodies)) if ids is None else ids:
+            body = self._bodies[i]
+            q[i], qd[i] = pybullet.getJointState(body, TARGET_LINK, physicsClientId=client)[:2]
+            link = pybullet.getLinkState(body, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client)
+            (pose[i, 0], pose[i, 1], pose[i, 2]), (pose[i, 4], pose[i, 5], pose[i, 6], pose[i, 3]) = link[4:6]
 
     def joint_positions(self) -> np.ndarray:
         return self._q
@@ -170,6 +166,14 @@ class PybulletBackend(Backend):
 
     def close(self) -> None:
         self._disconnect()
+
+
+def generalized_force(dp_dq: list[float], force: list[float], point: list[float]) -> float:
+    """The generalized force F . dp/dq of world force F held at world point p, dp/dq = a x p + b with
+    dp_dq = (a, b) (see PybulletBackend._refresh_axes)."""
+    ax, ay, az, bx, by, bz = dp_dq
+    (fx, fy, fz), (px, py, pz) = force, point
+    return fx * (ay * pz - az * py + bx) + fy * (az * px - ax * pz + by) + fz * (ax * py - ay * px + bz)
 
 
 def bare_step_rate(

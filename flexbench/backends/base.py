@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from math import isfinite
 from typing import ClassVar, Sequence
 
 import numpy as np
@@ -55,6 +56,9 @@ GRAVITY = 9.81
 # How far (m) an application point may lie outside its link's bounding sphere before it is rejected.
 POINT_MARGIN = 0.05
 
+# Up to this many instances apply_force checks its input on Python floats (faster than numpy for so few).
+SCALAR_CHECK_MAX = 8
+
 
 class Backend(ABC):
     """Base class of every simulator adapter; subclasses implement the `_`-prefixed methods."""
@@ -66,6 +70,7 @@ class Backend(ABC):
         self.objects: list[ArticulatedObject] = []
         self._link_radius = np.zeros(0)
         self._point_limit2 = np.zeros(0)
+        self._point_limit2_floats: list[float] = []
 
     # ---- construction -------------------------------------------------------------------------------------
     @staticmethod
@@ -92,6 +97,7 @@ class Backend(ABC):
             radius.append(0.0 if box is None else float(np.linalg.norm(np.maximum(np.abs(box[0]), np.abs(box[1])))))
         self._link_radius = np.asarray(radius)
         self._point_limit2 = (self._link_radius + POINT_MARGIN) ** 2
+        self._point_limit2_floats = self._point_limit2.tolist()
         self._build(self.objects, poses)
 
     @abstractmethod
@@ -129,15 +135,26 @@ class Backend(ABC):
     def apply_force(self, forces: np.ndarray, points: np.ndarray) -> None:
         """Hold `forces[i]` (N, world frame) at world point `points[i]` on instance i's target link for the next
         step. Both arrays have shape (N, 3). Raises BackendError on NaN/inf or a point far off its link."""
-        if forces.shape != (self.num_instances, 3) or points.shape != (self.num_instances, 3):
-            raise BackendError(
-                f"forces and points must have shape ({self.num_instances}, 3); got {forces.shape} and {points.shape}"
-            )
-        d = points - self.link_poses()[:, :3]
-        # One fused check on the hot path (a NaN point fails `<=`); diagnostics only when it fails.
-        if not ((np.einsum("ij,ij->i", d, d) <= self._point_limit2).all() and np.isfinite(forces).all()):
-            self._raise_bad_force(forces, points)
+        n = self.num_instances
+        if forces.shape != (n, 3) or points.shape != (n, 3):
+            raise BackendError(f"forces and points must have shape ({n}, 3); got {forces.shape} and {points.shape}")
+        # One fused check on the hot path (a NaN point fails `<=`); diagnostics only when it fails. Plain floats
+        # for a few instances, where numpy's per-call overhead costs more than the arithmetic.
+        if n <= SCALAR_CHECK_MAX:
+            self._check_force_floats(forces, points)
+        else:
+            d = points - self.link_poses()[:, :3]
+            if not ((np.einsum("ij,ij->i", d, d) <= self._point_limit2).all() and np.isfinite(forces).all()):
+                self._raise_bad_force(forces, points)
         self._apply_force(forces, points)
+
+    def _check_force_floats(self, forces: np.ndarray, points: np.ndarray) -> None:
+        """The check of `apply_force` one instance at a time on Python floats."""
+        rows = zip(forces.tolist(), points.tolist(), self.link_poses().tolist(), self._point_limit2_floats)
+        for (fx, fy, fz), (px, py, pz), (x, y, z, _qw, _qx, _qy, _qz), limit2 in rows:
+            dx, dy, dz = px - x, py - y, pz - z
+            if not (dx * dx + dy * dy + dz * dz <= limit2 and isfinite(fx) and isfinite(fy) and isfinite(fz)):
+                self._raise_bad_force(forces, points)
 
     def _raise_bad_force(self, forces: np.ndarray, points: np.ndarray) -> None:
         bad = np.flatnonzero(~(np.isfinite(forces).all(1) & np.isfinite(points).all(1)))
