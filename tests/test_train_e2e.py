@@ -94,7 +94,7 @@ def test_ctrl_c_checkpoints_and_resume_continues(tmp_path):
             raise KeyboardInterrupt
 
     cfg = TrainConfig(backend="mujoco", max_steps=10**6, log_every_s=0.0, checkpoint_every_s=0,
-                      env=EnvConfig(joint="revolute", frame="world"))
+                      env=EnvConfig(joint="prismatic", frame="world"))
     with pytest.raises(KeyboardInterrupt):
         Trainer(cfg, out, progress=interrupt).run()
     card = json.loads((out / "run_card.json").read_text())

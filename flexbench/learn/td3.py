@@ -6,11 +6,17 @@ authors' code; `policy_noise_schedule` optionally lowers the target noise per cu
 0.2, 0.1). `updates_per_step` gradient steps are taken per batched env step (the code: about one per 24 transitions,
 i.e. one per step of 24 envs).
 
-Two additions of flexbench's, both in TD3Config: `learning_starts` random-force transitions before the first update,
-and `direction_penalty`, a small L2 term on the direction head's pre-tanh output in the actor loss. Without it the
-normalised direction drifts into tanh's saturated corners (every component +-1, e.g. (1, 1, -1)/sqrt(3)), where
-its gradient vanishes and the actor stops turning towards the axis for hundreds of updates (seen in flexbench's
-runs; with the term, convergence takes fewer env steps).
+Additions of flexbench's, all in TD3Config:
+- `learning_starts` random-force transitions before the first update.
+- Stuck-slot exploration: a slot still within `stuck_fraction` of its range from the closed limit after
+  `stuck_steps` steps of its episode acts with random forces until it leaves that region. A deterministic actor that pushes a closed joint into
+  its limit gets reward 0 for every nearby action (no gradient), and opening a little only to be pushed shut again
+  returns nothing either; Gaussian noise of 1 N cannot escape that. Random forces open the joint (a random walk
+  rectified by the closed limit), so the critic keeps seeing open states and successes. A learning policy moves the
+  joint within a few steps and never triggers it.
+- `direction_penalty`, a small L2 term on the direction head's pre-tanh output in the actor loss. Without it the
+  normalised direction drifts into tanh's saturated corners (every component +-1, e.g. (1, 1, -1)/sqrt(3)), where
+  its gradient vanishes and the actor stops turning towards the axis for hundreds of updates.
 """
 
 from __future__ import annotations
@@ -40,7 +46,9 @@ class TD3Config:
     policy_delay: int = 2
     direction_penalty: float = 1e-3  # on the direction head's pre-tanh output: normalize(tanh) saturates otherwise
     updates_per_step: float = 1.0  # gradient steps per batched env step
-    learning_starts: int = 200  # transitions collected with random forces before the first update
+    learning_starts: int = 1000  # transitions collected with random forces before the first update
+    stuck_steps: int = 20  # a slot still within stuck_fraction of its range from the closed limit after this many
+    stuck_fraction: float = 0.05  # steps of its episode explores with random forces (see the module docstring)
     buffer_size: int = 1_000_000
 
 
@@ -126,17 +134,24 @@ class TD3:
         self._credit = 0.0
 
     # ---- acting ---------------------------------------------------------------------------------------------
-    def explore(self, obs: np.ndarray) -> np.ndarray:
-        """Collection forces (N, 3): uniform random ones before `learning_starts`, then actor + Gaussian noise."""
+    def explore(self, obs: np.ndarray, stuck: np.ndarray | None = None) -> np.ndarray:
+        """Collection forces (N, 3): uniform random ones before `learning_starts` and for `stuck` slots (N,) bool,
+        else actor + Gaussian noise."""
         n = len(obs)
         if self.buffer.size < self.config.learning_starts:
-            d = self.rng.normal(size=(n, 3))
-            d /= np.linalg.norm(d, axis=1, keepdims=True)
-            return d * self.rng.uniform(0.0, self.max_force, (n, 1))
+            return self.random_forces(n)
         with torch.no_grad():
             a = self.actor(torch.from_numpy(obs)).numpy().astype(np.float64)
         a += self.rng.normal(0.0, self.config.exploration_noise, a.shape)
+        if stuck is not None and stuck.any():
+            a[stuck] = self.random_forces(int(stuck.sum()))
         return a
+
+    def random_forces(self, n: int) -> np.ndarray:
+        """n forces with uniform directions and magnitudes uniform in [0, max_force]."""
+        d = self.rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return d * self.rng.uniform(0.0, self.max_force, (n, 1))
 
     # ---- learning -------------------------------------------------------------------------------------------
     def observe(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray, next_obs: np.ndarray,

@@ -211,8 +211,10 @@ class Trainer:
         assert isinstance(agent, TD3)
         obs = env.reset()
         prev = np.empty_like(obs)
+        c = agent.config
         while not self.should_stop():
-            action = agent.explore(obs)
+            stuck = (env.t >= c.stuck_steps) & (env.q - env.lower < c.stuck_fraction * (env.upper - env.lower))
+            action = agent.explore(obs, stuck)
             prev[:] = obs
             obs, reward, terminated, truncated = env.step(action)
             agent.observe(prev, env.action, reward, obs, terminated)
