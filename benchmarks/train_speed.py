@@ -1,7 +1,7 @@
 """Time to convergence of `flexbench train` per backend and joint type, then force-space success on the test split.
 
     .venv/bin/python benchmarks/train_speed.py [--backends mujoco,sapien,pybullet] [--joints prismatic,revolute]
-        [--frames axis] [--seed 0] [--trials 20] [--seeds 2] [--max-time 600] [--json out.json]
+        [--frames axis] [--train-seeds 0] [--trials 20] [--seeds 2] [--max-time 600] [--json out.json]
 
 Each (backend, joint, frame) trains in a fresh process (simulator imports and caches do not leak between runs).
 Wall time runs from the Trainer's construction (object loading, simulator import, env construction included) to the
@@ -96,7 +96,7 @@ def main() -> int:
     p.add_argument("--backends", default=",".join(BACKENDS))
     p.add_argument("--joints", default=",".join(JOINTS))
     p.add_argument("--frames", default="axis", help="comma list of axis, world")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-seeds", default="0", help="comma list of training seeds (one run each)")
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seeds", type=int, default=2, help="evaluation seeds")
     p.add_argument("--max-time", type=float, default=600.0, help="training time limit per run, s")
@@ -105,7 +105,7 @@ def main() -> int:
     p.add_argument("--build", nargs=2, metavar=("BACKEND", "JOINT"), help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.single:
-        print(json.dumps(run_one(*a.single, a.seed, a.trials, a.seeds, a.max_time)))
+        print(json.dumps(run_one(*a.single, int(a.train_seeds), a.trials, a.seeds, a.max_time)))
         return 0
     if a.build:
         print(json.dumps(build_time(*a.build)))
@@ -125,28 +125,31 @@ def main() -> int:
     console = Console(width=160)
     console.print(f"machine: {machine()}")
     runs, builds = [], []
+    seeds = [int(x) for x in a.train_seeds.split(",")]
     for frame in frames:
         for joint in joints:
             for backend in backends:
-                console.print(f"training {joint} on {backend} ({frame} frame) ...")
-                runs.append(subprocess_json(["--single", backend, joint, frame, "--seed", str(a.seed),
-                                             "--trials", str(a.trials), "--seeds", str(a.seeds),
-                                             "--max-time", str(a.max_time)]))
+                for seed in seeds:
+                    console.print(f"training {joint} on {backend} ({frame} frame, seed {seed}) ...")
+                    runs.append(subprocess_json(["--single", backend, joint, frame, "--train-seeds", str(seed),
+                                                 "--trials", str(a.trials), "--seeds", str(a.seeds),
+                                                 "--max-time", str(a.max_time)]))
     for joint in joints:
         for backend in backends:
             builds.append(subprocess_json(["--build", backend, joint]))
 
-    table = Table(title=f"flexbench train: time to convergence (seed {a.seed}; torch threads "
-                        f"{runs[0]['torch_threads']}), then test-split success at yaw ~ U(-pi, pi)")
-    for col in ("backend", "joint", "frame", "setup s", "converged at s", "env steps", "updates", "chi",
+    table = Table(title=f"flexbench train: time to convergence (torch threads {runs[0]['torch_threads']}), then "
+                        "test-split success at yaw ~ U(-pi, pi)")
+    for col in ("backend", "joint", "frame", "seed", "setup s", "converged at s", "env steps", "updates", "chi",
                 f"test success ({a.seeds}x{a.trials}/object)", "converged"):
         table.add_column(col, justify="left" if col in ("backend", "joint", "frame") else "right")
     ok = True
+    runs.sort(key=lambda r: (r["frame"], r["joint"], BACKENDS.index(r["backend"]), r["seed"]))
     for r in runs:
         converged = r["chi_converged"] and r["test_success"] >= SUCCESS_TARGET
         ok &= converged
         at = "-" if r["converged_at_s"] is None else f"{r['converged_at_s']:.1f}"
-        table.add_row(r["backend"], r["joint"], r["frame"], f"{r['setup_s']:.2f}", at, f"{r['env_steps']:,}",
+        table.add_row(r["backend"], r["joint"], r["frame"], str(r["seed"]), f"{r['setup_s']:.2f}", at, f"{r['env_steps']:,}",
                       f"{r['updates']:,}", f"{r['chi']:.3f}", f"{r['test_success']:.3f}",
                       "yes" if converged else f"no ({r['status']})")
     console.print(table)

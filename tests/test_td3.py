@@ -179,3 +179,16 @@ def test_curriculum_advances_on_80_percent_and_converges_at_the_last_stage():
     log.extend(**{k: v for k, v in log_with([0.76] * 100, 4).state_dict().items() if k != "count"})
     cur.update(log, 0)
     assert cur.converged and cur.yaw_range == (-math.pi, math.pi) and len(cur.history) == 4
+
+
+def test_stuck_slots_explore_with_random_forces():
+    agent = TD3(TD3Config(**{**SMALL, "exploration_noise": 0.0}), max_force=5.0, seed=2)
+    obs = np.zeros((40, 6), np.float32)
+    stuck = np.arange(40) % 2 == 0
+    a = agent.explore(obs, stuck)
+    with torch.no_grad():
+        actor = agent.actor(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(a[~stuck], actor[~stuck], atol=1e-6)  # noise-free actor rows
+    directions = a[stuck] / np.linalg.norm(a[stuck], axis=1, keepdims=True)
+    assert (np.linalg.norm(a[stuck], axis=1) <= 5.0).all() and np.abs(directions.mean(axis=0)).max() < 0.5
+    assert len({tuple(r) for r in a[stuck].round(6)}) == 20
