@@ -90,7 +90,7 @@ class CircleFit:
 class JointEstimate:
     """The estimated joint. `axis` is a unit vector signed so that the trajectory's first motion is positive along
     it (prismatic) or about it by the right-hand rule (revolute). `origin` is the circle centre (a point on the
-    axis) for a revolute joint, the start point projected on the line for a prismatic one. `radius` is NaN for a
+    axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN for a
     prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
     (positive: revolute). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
 
@@ -128,7 +128,7 @@ def estimate_joint(points: np.ndarray, config: FitConfig | None = None) -> Joint
     u = line.direction
     along = (p - line.point) @ u
     inlier = line.inlier_probability >= 0.5
-    origin = line.point + np.median(along[inlier][:5]) * u
+    origin = line.point + along[inlier][0] * u
     return JointEstimate(
         "prismatic", _first_motion_sign(along, inlier) * u, origin, float("nan"), llr, bic_margin,
         float(np.degrees(line.direction_std_rad)), line.point_std, float("nan"), line.sigma, n, line, circle,
@@ -213,17 +213,19 @@ def fit_circle(points: np.ndarray, config: FitConfig | None = None, weights: np.
     The circle is parametrised by a point m on it, an orthonormal frame (tangent t, b toward the centre, normal
     n = t x b) and the signed curvature k (centre m + b / k): smooth through k = 0 (a line), so short, nearly
     straight arcs are well conditioned. The radius bound is |k| >= 1 / max_radius: a fit that ends flatter is refit
-    with |k| held at the bound. Two starting planes are tried (normal = least and middle principal direction: on a
-    nearly straight path the plane is ill-defined) and the more likely fit is kept. `weights` (T,) weight the start
+    with |k| held at the bound. The start plane is the weighted PCA plane; when it is ill-defined (a nearly straight
+    path: middle spread under 3x the least) the plane through the least principal direction is tried too, and the
+    more likely fit is kept. `weights` (T,) weight the start
     (default: the line fit's inlier probabilities, which discount outliers that would tilt a short arc's plane)."""
     config = config or FitConfig()
     p = np.asarray(points, dtype=np.float64)
     w = fit_line(p, config).inlier_probability if weights is None else np.asarray(weights, dtype=np.float64)
-    basis = np.linalg.svd(_centred(p, w), full_matrices=False)[2]
+    _, spread, basis = np.linalg.svd(_centred(p, w), full_matrices=False)
+    planes = [basis[[0, 1]]] if spread[1] > 3.0 * spread[2] else [basis[[0, 1]], basis[[0, 2]]]
     log_u = _outlier_log_density(p)
     k_min = 1.0 / config.max_radius
     best = None
-    for plane in (basis[[0, 1]], basis[[0, 2]]):
+    for plane in planes:
         fit = _maximise(lambda st: _circle_residuals(st, p, False), _circle_retract, _kasa_start(p, w, plane), log_u, config)
         m, t, b, k = fit.state
         if abs(k) < k_min:
@@ -337,9 +339,11 @@ def _maximise(residuals, retract, state, log_u: float, config: FitConfig) -> _Op
     floor2 = config.sigma_floor**2
     tau_range = (np.log(config.sigma_floor) - 5.0, np.log(config.sigma_floor) + 35.0)  # below: exp(2 tau) << floor
 
-    def gradient(st, nuisance):
-        r, jac = residuals(st)
-        return _scores(r, jac, nuisance, log_u, floor2).sum(axis=0)
+    def gradient(step, r, jac):
+        """Gradient at the current state and nuisance moved by `step` (residuals recomputed only if the path moves)."""
+        if step[:-2].any():
+            r, jac = residuals(retract(state, step[:-2]))
+        return _scores(r, jac, nuisance + step[-2:], log_u, floor2).sum(axis=0)
 
     r, jac = residuals(state)
     tau0 = 0.5 * np.log(max(np.median((r**2).sum(axis=1)) / (2 * np.log(2)), floor2))  # 2-D Gaussian: 2 ln2 s^2
@@ -348,7 +352,7 @@ def _maximise(residuals, retract, state, log_u: float, config: FitConfig) -> _Op
     damping = 1e-3
     for _ in range(config.max_iterations):
         grad = _scores(r, jac, nuisance, log_u, floor2).sum(axis=0)
-        hess = _hessian(gradient, retract, state, nuisance, grad, jac, floor2)
+        hess = _hessian(gradient, grad, r, jac, nuisance[0], floor2)
         for _ in range(30):
             step = -np.linalg.solve(hess + damping * np.diag(np.abs(np.diag(hess)) + 1e-12), grad)
             cand = retract(state, step[:-2])
@@ -367,7 +371,7 @@ def _maximise(residuals, retract, state, log_u: float, config: FitConfig) -> _Op
             break
     # sandwich covariance with eps held (it may sit on its bound): path and tau
     scores = _scores(r, jac, nuisance, log_u, floor2)
-    hess = _hessian(gradient, retract, state, nuisance, scores.sum(axis=0), jac, floor2, hold_eps=True)
+    hess = _hessian(gradient, scores.sum(axis=0), r, jac, nuisance[0], floor2, hold_eps=True)
     h_inv = np.linalg.pinv(hess[:-1, :-1])
     cov = h_inv @ (scores[:, :-1].T @ scores[:, :-1]) @ h_inv
     log_in, log_p = _log_terms(r, nuisance, log_u, floor2)
@@ -410,18 +414,17 @@ def _scores(r, jac, nuisance, log_u, floor2):
     return out
 
 
-def _hessian(gradient, retract, state, nuisance, grad, jac, floor2, hold_eps=False):
+def _hessian(gradient, grad, r, jac, tau, floor2, hold_eps=False):
     """Forward-difference Hessian (symmetrised) of -ln L in (path, tau, eta) from its analytic gradient, each step
     1e-4 of the parameter's Gauss-Newton standard deviation; parameters with an all-zero Jacobian column (held), and
     eta with `hold_eps`, are skipped (zero rows)."""
-    v = floor2 + np.exp(2 * nuisance[0])
+    v = floor2 + np.exp(2 * tau)
     curvature = np.r_[(jac**2).sum(axis=(0, 1)) / v, 4.0 * len(jac), 0.0 if hold_eps else 0.25 * len(jac)]
     hess = np.zeros((len(grad), len(grad)))
     for i in np.flatnonzero(curvature > 0):
-        h = 1e-4 / np.sqrt(curvature[i])
         step = np.zeros(len(grad))
-        step[i] = h
-        hess[:, i] = (gradient(retract(state, step[:-2]), nuisance + step[-2:]) - grad) / h
+        step[i] = 1e-4 / np.sqrt(curvature[i])
+        hess[:, i] = (gradient(step, r, jac) - grad) / step[i]
     return 0.5 * (hess + hess.T)
 
 

@@ -78,8 +78,11 @@ def curvature_snr(clean: np.ndarray, noise: float) -> float:
 
 
 def axis_bound_deg(trajectory: SyntheticTrajectory, noise: float) -> float:
-    """Cramer-Rao bound (deg) on the standard deviation of the estimated axis direction of an arc under isotropic
-    Gaussian noise `noise`: the circle model's Fisher information at the true circle, inverted."""
+    """Cramer-Rao bound (deg) on the standard deviation of the estimated axis direction under isotropic Gaussian
+    noise `noise`: the inverted Fisher information of the true model (circle or line) at the true path."""
+    if trajectory.joint_type == "prismatic":
+        along = (trajectory.clean - trajectory.clean.mean(axis=0)) @ trajectory.axis
+        return float(np.degrees(noise * np.sqrt(2.0 / (along @ along))))
     c, r = trajectory.origin, trajectory.radius
     m = trajectory.clean[len(trajectory.clean) // 2]
     b = (c - m) / r

@@ -1,0 +1,176 @@
+"""Joint estimation on synthetic trajectories generated here (seeded): type accuracy, axis accuracy, conventions,
+the likelihood bookkeeping and the degenerate inputs.
+
+The accuracy tests cover every cell of arc angle x radius x noise where the data can tell an arc from a line:
+`curvature_snr` (sum of squared arc-to-best-line distances over the noise variance) >= 50. Below that no
+estimator can reach 99 % (the line-vs-circle likelihood ratio is then a noncentral chi-square with a small
+non-centrality against a BIC threshold of 2 ln T); benchmarks/estimation.py prints the whole grid. With 160
+points that admits, at 2 mm noise, 10 deg arcs of 1 m radius and 30 deg arcs of 0.1 m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexbench.estimation import EstimationError, FitConfig, estimate_joint, fit_circle
+from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
+from flexbench.objects.model import axis_angle_matrix
+
+ANGLES_DEG = (10, 20, 45, 90)
+RADII = (0.1, 0.3, 1.0)
+NOISES = (0.0, 0.5e-3, 1e-3, 2e-3)
+TRIALS = 6
+MIN_SNR = 50.0
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
+def _identifiable_cells():
+    cells = []
+    for angle in ANGLES_DEG:
+        for radius in RADII:
+            for noise in NOISES:
+                clean = arc_trajectory(np.random.default_rng(0), angle, radius, 0.0).clean
+                if curvature_snr(clean, noise) >= MIN_SNR:
+                    cells.append((angle, radius, noise))
+    return cells
+
+
+@pytest.fixture(scope="module")
+def grid_results():
+    """Estimates for TRIALS arcs and TRIALS lines (of the arc's length) per identifiable cell, 3 outliers each."""
+    out = []
+    for cell_index, (angle, radius, noise) in enumerate(_identifiable_cells()):
+        rng = np.random.default_rng(1000 + cell_index)
+        for _ in range(TRIALS):
+            arc = arc_trajectory(rng, angle, radius, noise)
+            line = line_trajectory(rng, np.radians(angle) * radius, noise)
+            out.append(((angle, radius, noise), arc, estimate_joint(arc.points)))
+            out.append(((angle, radius, noise), line, estimate_joint(line.points)))
+    return out
+
+
+def test_grid_covers_the_identifiable_region():
+    cells = _identifiable_cells()
+    assert len(cells) >= 35
+    assert all((a, r, 0.0) in cells for a in ANGLES_DEG for r in RADII)  # noise-free: every arc of >= 10 deg
+    assert (10, 1.0, 2e-3) in cells and (45, 0.1, 2e-3) in cells
+    assert (10, 0.1, 2e-3) not in cells  # 1.7 cm of arc, 0.4 mm sagitta in 2 mm noise: not identifiable
+
+
+def test_type_accuracy_on_arcs_and_lines(grid_results):
+    for kind in ("revolute", "prismatic"):
+        rows = [(cell, est.joint_type == kind) for cell, traj, est in grid_results if traj.joint_type == kind]
+        accuracy = np.mean([ok for _, ok in rows])
+        assert accuracy >= 0.99, f"{kind}: type accuracy {accuracy:.3f} over {len(rows)} trajectories"
+        wrong_cells = {cell for cell, ok in rows if not ok}
+        assert len(wrong_cells) <= 2, f"{kind}: wrong types in cells {sorted(wrong_cells)}"
+
+
+def test_axis_error_at_1mm_noise_where_the_bound_allows(grid_results):
+    """At 1 mm noise the axis is within 2 deg wherever the Cramer-Rao bound on its standard deviation is <= 0.6 deg."""
+    errors = []
+    for (_, _, noise), traj, est in grid_results:
+        if noise == 1e-3 and est.joint_type == traj.joint_type and axis_bound_deg(traj, noise) <= 0.6:
+            errors.append(_angle_deg(est.axis, traj.axis))
+    assert len(errors) >= 60
+    assert np.mean(np.array(errors) <= 2.0) >= 0.99, f"axis errors above 2 deg: {sorted(errors)[-5:]}"
+
+
+def test_reported_axis_std_is_calibrated(grid_results):
+    """err / axis_std of a 2-D angular error is Rayleigh with scale 1/sqrt(2): median 0.83, 99th percentile 2.15."""
+    ratios = [
+        _angle_deg(est.axis, traj.axis) / est.axis_std_deg
+        for (_, _, noise), traj, est in grid_results
+        if noise > 0 and est.joint_type == traj.joint_type
+    ]
+    assert 0.55 <= np.median(ratios) <= 1.2
+    assert np.percentile(ratios, 99) <= 4.0
+
+
+def test_revolute_origin_and_radius(grid_results):
+    for (_, _, noise), traj, est in grid_results:
+        if traj.joint_type == "revolute" and est.joint_type == "revolute" and axis_bound_deg(traj, max(noise, 1e-4)) < 0.3:
+            v = est.origin - traj.origin
+            assert np.linalg.norm(v - (v @ traj.axis) * traj.axis) < 0.02 * traj.radius + 1e-6
+            assert abs(est.radius - traj.radius) < 0.02 * traj.radius + 1e-6
+
+
+def test_noise_free_estimates_are_exact():
+    rng = np.random.default_rng(3)
+    arc = arc_trajectory(rng, 30, 0.4, 0.0)
+    est = estimate_joint(arc.points)
+    assert est.joint_type == "revolute"
+    assert _angle_deg(est.axis, arc.axis) < 1e-3
+    assert np.linalg.norm(est.origin - arc.origin) < 1e-5 and abs(est.radius - 0.4) < 1e-5
+    line = line_trajectory(rng, 0.1, 0.0)
+    est = estimate_joint(line.points)
+    assert est.joint_type == "prismatic" and _angle_deg(est.axis, line.axis) < 1e-3
+    assert np.linalg.norm(est.origin - line.origin) < 1e-5  # start point (no outlier among the first points)
+
+
+def test_many_far_outliers_do_not_break_the_fit():
+    rng = np.random.default_rng(4)
+    arc = arc_trajectory(rng, 45, 0.3, 1e-3, num_outliers=15, outlier_range=(0.05, 0.5))
+    est = estimate_joint(arc.points)
+    assert est.joint_type == "revolute" and _angle_deg(est.axis, arc.axis) < 2.0
+    assert abs(est.radius - 0.3) < 0.01
+    assert (est.circle.inlier_probability < 0.5).sum() >= 15
+
+
+def test_first_motion_sets_the_sign():
+    """The trajectory goes forward 3 cm, then back 6 cm past its start: the axis points forward."""
+    direction = np.array([0.6, 0.8, 0.0])
+    s = np.r_[np.linspace(0.0, 0.03, 40), np.linspace(0.03, -0.03, 80)]
+    est = estimate_joint(np.outer(s, direction) + np.array([1.0, 2.0, 0.5]))
+    assert est.joint_type == "prismatic" and _angle_deg(est.axis, direction) < 1e-3
+    axis, spoke = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.0])
+    angles = np.r_[np.linspace(0.0, -0.2, 40), np.linspace(-0.2, 0.3, 80)]
+    est = estimate_joint(np.stack([axis_angle_matrix(axis, a) @ spoke for a in angles]))
+    assert est.joint_type == "revolute" and _angle_deg(est.axis, -axis) < 1e-3  # first turned clockwise about +z
+
+
+def test_likelihood_bookkeeping_and_bic_choice():
+    rng = np.random.default_rng(5)
+    for traj in (arc_trajectory(rng, 20, 0.3, 1e-3), line_trajectory(rng, 0.1, 1e-3)):
+        est = estimate_joint(traj.points)
+        assert est.log_likelihood_ratio == pytest.approx(est.circle.log_likelihood - est.line.log_likelihood)
+        assert est.bic_margin == pytest.approx(2 * est.log_likelihood_ratio - 2 * np.log(len(traj.points)))
+        assert (est.joint_type == "revolute") == (est.bic_margin > 0)
+        assert est.sigma == pytest.approx(1e-3, rel=0.2)
+
+
+def test_radius_is_bounded_by_max_radius():
+    """An exact line: the circle cannot flatten past rho, so the line wins; a 5 m arc needs a larger rho."""
+    rng = np.random.default_rng(6)
+    line = line_trajectory(rng, 0.3, 0.0)
+    est = estimate_joint(line.points)
+    assert est.joint_type == "prismatic" and est.circle.radius <= 3.0 + 1e-9
+    arc = arc_trajectory(rng, 20, 5.0, 0.0, num_outliers=0)
+    assert fit_circle(arc.points).radius <= 3.0 + 1e-9
+    wide = fit_circle(arc.points, FitConfig(max_radius=10.0))
+    assert wide.radius == pytest.approx(5.0, rel=1e-4)
+    assert estimate_joint(arc.points, FitConfig(max_radius=10.0)).joint_type == "revolute"
+
+
+@pytest.mark.parametrize(
+    "points, message",
+    [
+        (np.zeros((2, 3)), "at least 4 points"),
+        (np.zeros((10, 2)), "shape (T, 3)"),
+        (np.zeros(3), "shape (T, 3)"),
+        (np.zeros((10, 3, 1)), "shape (T, 3)"),
+        (np.ones((50, 3)), "no motion"),
+        (np.r_[np.linspace([0, 0, 0], [1, 0, 0], 20)[:10], [[np.nan, 0, 0]], np.linspace([0, 0, 0], [1, 0, 0], 20)[10:]], "point 10 is not finite"),
+        (np.r_[np.linspace([0, 0, 0], [1, 0, 0], 20), [[np.inf, 0, 0]]], "point 20 is not finite"),
+        ([["a", "b", "c"]] * 5, "array of numbers"),
+        (np.random.default_rng(0).normal(size=(200, 3)), "no significant motion"),
+    ],
+)
+def test_degenerate_inputs_raise_estimation_error(points, message):
+    with pytest.raises(EstimationError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        estimate_joint(points)
+    assert issubclass(EstimationError, ValueError)
