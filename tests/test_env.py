@@ -203,10 +203,14 @@ def test_rsl_rl_adapter_follows_the_vecenv_contract():
 def test_recorder_hook_sees_every_step_and_episode(tmp_path):
     class Recorder:
         def __init__(self):
-            self.begun, self.steps, self.ended = [], 0, []
+            self.begun, self.steps, self.ended, self.initial = [], 0, [], 0
 
         def begin_episode(self, instance, meta):
             self.begun.append((instance, meta.object_id, meta.joint_type))
+
+        def log_initial(self, instances, state, point, q, qd, link_pose):
+            assert state.shape == (3, 6) and all(i in [b[0] for b in self.begun] for i in instances)
+            self.initial += len(instances)
 
         def log_step(self, t, state, force, point, reward, q, qd, link_pose, success, active):
             assert state.shape == (3, 6) and link_pose.shape == (3, 7) and active.shape == (3,)
@@ -219,7 +223,7 @@ def test_recorder_hook_sees_every_step_and_episode(tmp_path):
     env.recorder = rec = Recorder()
     env.reset()
     run_policy(env, world_analytic, 25)
-    assert rec.steps == 25 and len(rec.begun) == env.episodes_started
+    assert rec.steps == 25 and len(rec.begun) == env.episodes_started == rec.initial
     assert len(rec.ended) == env.log.count and all(ok for _, ok, _ in rec.ended)
     assert rec.begun[0] == (0, "drawer", "prismatic")
 

@@ -137,6 +137,9 @@ def test_recorder_receives_every_evaluation_episode_with_unique_indices():
         def begin_episode(self, instance, meta):
             self.indices.append(meta.index)
 
+        def log_initial(self, *args):
+            pass
+
         def log_step(self, *args):
             pass
 

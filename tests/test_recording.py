@@ -299,6 +299,14 @@ class CapturingRecorder(McapRecorder):
         for instance, ep in self.open.items():
             ep["rows"].append({k: np.array(v[instance]) for k, v in rows.items()})
 
+    def log_initial(self, instances, state, point, q, qd, link_pose) -> None:
+        super().log_initial(instances, state, point, q, qd, link_pose)
+        for i in np.asarray(instances).tolist():
+            self.open[i]["rows"].append({"t": np.array(0.0), "state": np.array(state[i]), "force": np.zeros(3),
+                                         "point": np.array(point[i]), "reward": np.array(0.0), "q": np.array(q[i]),
+                                         "qd": np.array(qd[i]), "link_pose": np.array(link_pose[i]),
+                                         "success": np.array(False), "active": np.array(True)})
+
     def end_episode(self, instance, success, chi) -> None:
         super().end_episode(instance, success, chi)
         ep = self.open.pop(instance)
@@ -345,7 +353,10 @@ def test_real_episodes_round_trip_on_every_backend(backend, test_objects, tmp_pa
             assert episode.meta.backend == backend and episode.meta.sim_version.startswith(backend)
             # the analytic planner opens every joint: success, q rising, the force along the opening direction
             assert episode.succeeded and episode.success[-1] and episode.chi > 0.9
-            assert episode.q[-1] > episode.q[0] and np.allclose(np.linalg.norm(episode.force, axis=1), 5.0)
+            # row 0 is the state before any force; every later row carries the force applied in that step
+            assert np.all(episode.force[0] == 0.0) and episode.reward[0] == 0.0 and episode.t[0] == 0.0
+            assert episode.q[-1] > episode.q[0] and np.allclose(np.linalg.norm(episode.force[1:], axis=1), 5.0)
+            assert np.allclose(episode.force[1], AnalyticPolicy(episode.meta.joint_type, 5.0).act(episode.state[:1])[0])
 
 
 @pytest.mark.parametrize("backend", ["mujoco", "sapien", "pybullet"])
@@ -358,7 +369,7 @@ def test_record_command_on_every_backend(backend, tmp_path):
     with McapEpisodes(path) as episodes:
         assert len(episodes) == 4 and sorted(i.meta.index for i in episodes.infos) == [0, 1, 2, 3]
         assert {i.meta.joint_type for i in episodes.infos} == {"prismatic", "revolute"}
-        assert all(i.meta.backend == backend and i.length <= 15 for i in episodes.infos)
+        assert all(i.meta.backend == backend and i.length <= 15 + 1 for i in episodes.infos)  # + the initial row
         assert episodes.run["policy"] == "random" and json.loads(episodes.run["config"])["record"]["seed"] == 3
         names = {a.name for a in episodes.file.summary.attachment_indexes}
         assert "config.json" in names and sum(n.endswith("mobility.urdf") for n in names) == 13

@@ -22,7 +22,8 @@ from flexbench.recording.schema import EPISODE_METADATA, RUN_METADATA
 
 @dataclass
 class Episode:
-    """One recorded episode: per-step arrays with T rows (row k = control step k) and its metadata."""
+    """One recorded episode: per-step arrays with T rows (row 0 = the state before any force, row k = after control
+    step k) and its metadata."""
 
     meta: EpisodeMeta
     instance: int

@@ -7,7 +7,8 @@ meta/flexbench.json with what LeRobot has no field for (run metadata, each episo
 
 Frames: a recorded row k holds the force of control step k and what the env read after it, so LeRobot frame j
 of an episode is the observation after step j (state, point, joint position and velocity, link pose) with the
-action that followed it (the force of step j + 1) and that step's reward, success and done: T rows give T-1 frames.
+action that followed it (the force of step j + 1) and that step's reward, success and done: T rows give T-1 frames
+(row 0 is the state before the first force, so every applied force appears as an action).
 """
 
 from __future__ import annotations

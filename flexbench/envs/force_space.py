@@ -395,20 +395,24 @@ class ForceSpaceEnv:
                 joint_type=o.joint_type,
             )
             self.recorder.begin_episode(s, meta)
+        active = self.active
+        self.recorder.log_initial(slots, self.world_state, self.p, self.q, self.backend.joint_velocities()[active],
+                                  self.backend.link_poses()[active])
 
     def _record_step(self) -> None:
+        """Log the step just taken (the recorder copies the rows: the env's buffers are passed as they are)."""
         active = self.active
         self.recorder.log_step(
             self.t * self.backend.config.control_dt,
-            self.world_state.copy(),
-            self.force.copy(),
-            self.p.copy(),
-            self.reward.copy(),
-            self.q.copy(),
-            self.backend.joint_velocities()[active].copy(),
-            self.backend.link_poses()[active].copy(),
-            self.success.copy(),
-            self.running.copy(),
+            self.world_state,
+            self.force,
+            self.p,
+            self.reward,
+            self.q,
+            self.backend.joint_velocities()[active],
+            self.backend.link_poses()[active],
+            self.success,
+            self.running,
         )
 
     # ---- misc -----------------------------------------------------------------------------------------------

@@ -6,7 +6,9 @@ Steps are buffered per instance in preallocated arrays that already have the byt
 record and flushes, so a process killed at any point loses only episodes that had not ended.
 
 File layout (all documented choices):
-- `/flexbench/step`, `flexbench.Step` v1 (see `flexbench.recording.schema`): one message per step.
+- `/flexbench/step`, `flexbench.Step` v1 (see `flexbench.recording.schema`): one message per row. The env logs
+  row 0 of every episode with `log_initial` (the state before any force: t 0, zero force and reward), then one
+  row per control step, so an episode of T control steps has T + 1 rows and every force has its state.
 - `/tf` (`foxglove.FrameTransforms`) and `/flexbench/force` (`foxglove.SceneUpdate` arrow) every `viewer_every`-th
   step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`. They are derived
   data: the recorder encodes them `VIEWER_BATCH_STEPS` steps at a time (several episodes per chunk), after the
@@ -159,6 +161,27 @@ class McapRecorder:
                              f"(N,), link_pose (N,7); got {shapes}")
         if self._open_ids[-1] >= n:
             raise ValueError(f"episode open on instance {int(self._open_ids[-1])} but log_step got {n} rows")
+        self._append(self._open_ids, t, state, force, point, reward, q, qd, link_pose, success, active)
+
+    def log_initial(self, instances: np.ndarray, state: np.ndarray, point: np.ndarray, q: np.ndarray,
+                    qd: np.ndarray, link_pose: np.ndarray) -> None:
+        """Row 0 of the episodes just begun on `instances` (full (N, ...) arrays, as for log_step): the state
+        before any force, at t = 0 with zero force and reward, so the first applied force has the state it
+        answered. Episodes whose row 0 is logged have T + 1 rows for T control steps."""
+        ids = np.asarray(instances, dtype=np.int64)
+        missing = [int(i) for i in ids if int(i) not in self._open or self._length[i] != 0]
+        if missing:
+            raise ValueError(f"log_initial needs freshly begun episodes; instance(s) {missing} have none")
+        n = len(state)
+        zeros = np.zeros(n)
+        self._append(ids, 0.0, state, np.zeros((n, 3)), point, zeros, q, qd, link_pose, zeros.astype(bool),
+                     np.ones(n, dtype=bool))
+
+    def _append(self, ids: np.ndarray, t: float | np.ndarray, state: np.ndarray, force: np.ndarray,
+                point: np.ndarray, reward: np.ndarray, q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray,
+                success: np.ndarray, active: np.ndarray) -> None:
+        """Append rows `ids` of the given (N, ...) arrays to the episodes open on those instances."""
+        n = len(state)
         if len(self._rows) != n:
             self._rows = self._blank(n)
         if self._longest >= self._buffer.shape[1]:
@@ -174,7 +197,6 @@ class McapRecorder:
         rows["link_pose"] = link_pose
         rows["success"] = success
         rows["active"] = active
-        ids = self._open_ids
         at = self._length[ids]
         # copied as raw bytes: numpy copies records of a packed dtype one field at a time
         self._buffer_bytes[ids, at] = rows.view(np.uint8).reshape(n, rows.itemsize)[ids]
