@@ -1,0 +1,1 @@
+"""Force-space evaluation (eval) and the results_raw.csv schema (results)."""
