@@ -36,7 +36,6 @@ class MujocoBackend(Backend):
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
         self.index: SceneIndex | None = None
-        self._q, self._qd, self._pose = np.zeros(0), np.zeros(0), np.zeros((0, 7))
 
     @staticmethod
     def simulator_version() -> str:
@@ -101,15 +100,6 @@ class MujocoBackend(Backend):
         self._qfrc.fill(0.0)
         mujoco.mj_kinematics(self.model, self.data)
         self._read()
-
-    def joint_positions(self) -> np.ndarray:
-        return self._q
-
-    def joint_velocities(self) -> np.ndarray:
-        return self._qd
-
-    def link_poses(self) -> np.ndarray:
-        return self._pose
 
     def close(self) -> None:
         self.model = self.data = None

@@ -155,15 +155,6 @@ class PybulletBackend(Backend):
             link = pybullet.getLinkState(body, TARGET_LINK, computeForwardKinematics=1, physicsClientId=client)
             (pose[i, 0], pose[i, 1], pose[i, 2]), (pose[i, 4], pose[i, 5], pose[i, 6], pose[i, 3]) = link[4:6]
 
-    def joint_positions(self) -> np.ndarray:
-        return self._q
-
-    def joint_velocities(self) -> np.ndarray:
-        return self._qd
-
-    def link_poses(self) -> np.ndarray:
-        return self._pose
-
     def close(self) -> None:
         self._disconnect()
 

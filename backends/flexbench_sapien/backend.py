@@ -166,15 +166,6 @@ class SapienBackend(Backend):
         self._pose[:, :3] = self._packed[:, 4:]
         self._pose[:, 3:] = self._packed[:, :4]  # SAPIEN quaternions are (w, x, y, z), the flexbench order
 
-    def joint_positions(self) -> np.ndarray:
-        return self._q
-
-    def joint_velocities(self) -> np.ndarray:
-        return self._qd
-
-    def link_poses(self) -> np.ndarray:
-        return self._pose
-
     def close(self) -> None:
         self.instances = []
         self._articulations = []

@@ -70,6 +70,7 @@ class Backend(ABC):
         self.objects: list[ArticulatedObject] = []
         self._link_radius = np.zeros(0)
         self._point_limit2 = np.zeros(0)
+        self._q, self._qd, self._pose = np.zeros(0), np.zeros(0), np.zeros((0, 7))
         self._point_limit2_floats: list[float] = []
 
     # ---- construction -------------------------------------------------------------------------------------
@@ -176,17 +177,22 @@ class Backend(ABC):
         """Advance one control step; afterwards every read is current and the held forces are cleared."""
 
     # ---- reads ----------------------------------------------------------------------------------------------
-    @abstractmethod
+    # Subclasses keep these three buffers current (after every step and state write), allocated once at build.
+    _q: np.ndarray
+    _qd: np.ndarray
+    _pose: np.ndarray
+
     def joint_positions(self) -> np.ndarray:
         """Target joint positions, shape (N,), m or rad."""
+        return self._q
 
-    @abstractmethod
     def joint_velocities(self) -> np.ndarray:
         """Target joint velocities, shape (N,), m/s or rad/s."""
+        return self._qd
 
-    @abstractmethod
     def link_poses(self) -> np.ndarray:
         """Target link frame poses in the world, shape (N, 7): x, y, z, qw, qx, qy, qz."""
+        return self._pose
 
     def close(self) -> None:
         """Release simulator resources; the backend is unusable afterwards."""

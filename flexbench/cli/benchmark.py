@@ -25,7 +25,6 @@ def benchmark(
 
     Exit codes: 0 done, 2 bad input."""
     import dataclasses
-    import math
     import time
 
     from rich.console import Console
@@ -40,6 +39,7 @@ def benchmark(
     from flexbench.learn.run import RunError
     from flexbench.objects.mesh import ObjectError
     from flexbench.objects.splits import SplitError, load_split
+    from flexbench.cli.transfer import matrix_table
     from flexbench.transfer import transfer_matrix
 
     def names(text: str, option: str) -> tuple[str, ...]:
@@ -87,13 +87,6 @@ def benchmark(
     for t in trained:
         table.add_row(t.run_dir.name, "yes" if t.converged else "no", f"{t.chi:.3f}", str(t.env_steps), f"{t.wall_time_s:.1f}")
     console.print(table)
-    matrix = transfer_matrix(rows)
-    table = Table(title=f"transfer: success on split {config.test_split!r}, yaw uniform in (-pi, pi)")
-    table.add_column("policy (trained on)")
-    for c in matrix.cols:
-        table.add_column(c, justify="right")
-    for label, cells in zip(matrix.rows, matrix.cells):
-        table.add_row(label, *("-" if math.isnan(v) else f"{v:.3f}" for v in cells))
-    console.print(table)
+    console.print(matrix_table(transfer_matrix(rows), f"transfer: success on split {config.test_split!r}, yaw uniform in (-pi, pi)"))
     console.print(Markdown(to_markdown(aggregate(read_raw([out / "results"])))))
     console.print(f"benchmark done in {time.perf_counter() - t0:.0f} s; outputs in {out}/ (train/, recordings/, results/, leaderboard/)")

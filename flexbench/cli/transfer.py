@@ -8,6 +8,21 @@ from typing import Annotated
 import typer
 
 
+def matrix_table(matrix, title: str):
+    """A rich table of a TransferMatrix: a row per policy (training backend, joint), a column per eval backend."""
+    import math
+
+    from rich.table import Table
+
+    table = Table(title=title)
+    table.add_column("policy (trained on) \\ evaluated on")
+    for c in matrix.cols:
+        table.add_column(c, justify="right")
+    for label, cells in zip(matrix.rows, matrix.cells):
+        table.add_row(label, *("-" if math.isnan(v) else f"{v:.3f}" for v in cells))
+    return table
+
+
 def transfer(
     policy: Annotated[list[str], typer.Option("--policy", help="Training run folder(s), or 'analytic'. Repeat for several.")],
     backends: Annotated[str, typer.Option("--backends", help="Comma-separated evaluation backends.")] = "mujoco,sapien,pybullet",
@@ -23,11 +38,8 @@ def transfer(
     """Train on A, evaluate on B: success of each policy on every backend, as results_raw.csv rows and a heat map.
 
     Exit codes: 0 done, 2 bad input (unknown backend, policy, split)."""
-    import math
-
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
     import flexbench
     from flexbench.backends import BackendError, available_backends
@@ -81,12 +93,6 @@ def transfer(
         raise typer.Exit(2) from None
     path = write_results(out / RESULTS_FILE, rows)
     matrix = transfer_matrix(rows)
-    table = Table(title=f"transfer matrix: success on split {split!r} ({seeds} seeds x {trials} trials per object)")
-    table.add_column("trained on \\ evaluated on")
-    for c in matrix.cols:
-        table.add_column(c, justify="right")
-    for label, cells in zip(matrix.rows, matrix.cells):
-        table.add_row(label, *("-" if math.isnan(v) else f"{v:.3f}" for v in cells))
-    Console().print(table)
+    Console().print(matrix_table(matrix, f"transfer matrix: success on split {split!r} ({seeds} seeds x {trials} trials per object)"))
     save_matrix_png(matrix, out / "transfer_matrix.png")
     console.print(f"wrote {len(rows)} rows to {path} and {out / 'transfer_matrix.png'}")
