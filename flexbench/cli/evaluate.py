@@ -51,7 +51,6 @@ def evaluate(
     from flexbench.backends import BackendError
     from flexbench.evaluation.eval import EvalConfig, evaluate_policy, result_rows
     from flexbench.evaluation.results import RESULTS_FILE, write_results
-    from flexbench.transfer import policy_method
     from flexbench.learn.policy import NetworkPolicy, PolicyError, load_policy
     from flexbench.learn.run import RunError, git_commit, hardware, read_card
     from flexbench.objects.mesh import ObjectError
