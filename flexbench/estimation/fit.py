@@ -114,7 +114,7 @@ def estimate_joint(points: np.ndarray, config: FitConfig | None = None) -> Joint
     config = config or FitConfig()
     p = check_trajectory(points, config)
     line = fit_line(p, config)
-    circle = fit_circle(p, config, line.inlier_probability)
+    circle = fit_circle(p, config, line)
     n = len(p)
     llr = circle.log_likelihood - line.log_likelihood
     bic_margin = 2.0 * llr - (6 - 4) * np.log(n)
@@ -165,13 +165,15 @@ def check_trajectory(points: np.ndarray, config: FitConfig | None = None) -> np.
 
 # ---- line ----------------------------------------------------------------------------------------------------
 def fit_line(points: np.ndarray, config: FitConfig | None = None) -> LineFit:
-    """Line by maximum likelihood: trimmed PCA start, then `_maximise` on the point-to-line offsets."""
+    """Line by maximum likelihood: trimmed PCA start, then `_maximise` on the path model with k held at 0 (and
+    the rotation about the line, which changes nothing, held too)."""
     config = config or FitConfig()
     p = np.asarray(points, dtype=np.float64)
     w = _trim_weights(p)
-    start = ((w @ p) / w.sum(), np.linalg.svd(_centred(p, w), full_matrices=False)[2][0])
-    fit = _maximise(lambda st: _line_residuals(st, p), _line_retract, start, _outlier_log_density(p), config)
-    point, direction = fit.state
+    basis = np.linalg.svd(_centred(p, w), full_matrices=False)[2]
+    start = ((w @ p) / w.sum(), basis[0], basis[1], 0.0)
+    fit = _maximise(p, start, (ROTATE_T, CURVATURE), _outlier_log_density(p), config)
+    point, direction, _, _ = fit.state
     cov = fit.covariance
     return LineFit(
         point=point,
@@ -181,63 +183,43 @@ def fit_line(points: np.ndarray, config: FitConfig | None = None) -> LineFit:
         log_likelihood=fit.log_likelihood,
         distances=np.linalg.norm(fit.residuals, axis=1),
         inlier_probability=fit.inlier_probability,
-        direction_std_rad=float(np.sqrt(cov[2, 2] + cov[3, 3])),
-        point_std=float(np.sqrt(cov[0, 0] + cov[1, 1])),
+        direction_std_rad=_std(cov, ROTATE_N, ROTATE_B),
+        point_std=_std(cov, SHIFT_B, SHIFT_N),
     )
 
 
-def _line_residuals(state, p):
-    """Residuals (T, 2): offsets from the line along e1, e2 of `_perpendicular_basis(direction)`, and their Jacobian
-    (T, 2, 4) in the local parameters (point shift along e1, e2; direction tilt toward e1, e2)."""
-    point, u = state
-    e = np.array(_perpendicular_basis(u))
-    x = p - point
-    jac = np.zeros((len(p), 2, 4))
-    jac[:, 0, 0] = jac[:, 1, 1] = -1.0
-    jac[:, 0, 2] = jac[:, 1, 3] = -(x @ u)
-    return x @ e.T, jac
-
-
-def _line_retract(state, step):
-    point, u = state
-    e1, e2 = _perpendicular_basis(u)
-    v = u + step[2] * e1 + step[3] * e2
-    return point + step[0] * e1 + step[1] * e2, v / np.linalg.norm(v)
-
-
 # ---- circle --------------------------------------------------------------------------------------------------
-def fit_circle(points: np.ndarray, config: FitConfig | None = None, weights: np.ndarray | None = None) -> CircleFit:
-    """Circle by maximum likelihood: weighted PCA plane, algebraic (Kasa) circle, then `_maximise` on the
-    point-to-circle residuals (in-plane distance - radius, height above the plane).
+def fit_circle(points: np.ndarray, config: FitConfig | None = None, line: LineFit | None = None) -> CircleFit:
+    """Circle by maximum likelihood: `_maximise` on the path model from two starts, keeping the more likely fit.
 
-    The circle is parametrised by a point m on it, an orthonormal frame (tangent t, b toward the centre, normal
-    n = t x b) and the signed curvature k (centre m + b / k): smooth through k = 0 (a line), so short, nearly
-    straight arcs are well conditioned. The radius bound is |k| >= 1 / max_radius: a fit that ends flatter is refit
-    with |k| held at the bound. The start plane is the weighted PCA plane; when it is ill-defined (a nearly straight
-    path: middle spread under 3x the least) the plane through the least principal direction is tried too, and the
-    more likely fit is kept. `weights` (T,) weight the start
-    (default: the line fit's inlier probabilities, which discount outliers that would tilt a short arc's plane)."""
+    Starts: the algebraic (Kasa) circle in the PCA plane of the points less gross outliers (good when the path is
+    clearly curved), and the parabola that best follows the line fit's residuals, weighted by its inlier
+    probabilities (good when the path is nearly straight and the plane is ill-defined); `line` defaults to
+    `fit_line(points)`. The radius bound is |k| >= 1 / max_radius: a fit that ends flatter is refit with |k| held
+    at the bound."""
     config = config or FitConfig()
     p = np.asarray(points, dtype=np.float64)
-    w = fit_line(p, config).inlier_probability if weights is None else np.asarray(weights, dtype=np.float64)
-    _, spread, basis = np.linalg.svd(_centred(p, w), full_matrices=False)
-    planes = [basis[[0, 1]]] if spread[1] > 3.0 * spread[2] else [basis[[0, 1]], basis[[0, 2]]]
+    line = line or fit_line(p, config)
+    trim = _trim_weights(p)
     log_u = _outlier_log_density(p)
     k_min = 1.0 / config.max_radius
+    starts = [_kasa_start(p, trim, np.linalg.svd(_centred(p, trim), full_matrices=False)[2][:2]), _parabola_start(p, line)]
+    d0, d1 = (np.linalg.norm(_path_residuals(st, p), axis=1) for st in starts)
+    if np.abs(d1 - d0).max() <= 0.1 * np.median(d0) + config.sigma_floor:
+        starts = starts[:1]  # the same circle
     best = None
-    for plane in planes:
-        fit = _maximise(lambda st: _circle_residuals(st, p, False), _circle_retract, _kasa_start(p, w, plane), log_u, config)
+    for start in starts:
+        fit = _maximise(p, start, (), log_u, config)
         m, t, b, k = fit.state
         if abs(k) < k_min:
-            bounded = (m, t, b, k_min if k >= 0 else -k_min)
-            fit = _maximise(lambda st: _circle_residuals(st, p, True), _circle_retract, bounded, log_u, config)
+            fit = _maximise(p, (m, t, b, k_min if k >= 0 else -k_min), (CURVATURE,), log_u, config)
         if best is None or fit.log_likelihood > best.log_likelihood:
             best = fit
     m, t, b, k = best.state
     cov = best.covariance
     # centre = m + b / k moves, across the axis, by -w_n / k along t and by (shift_b - dk / k^2) along b
     across = np.zeros((2, 6))
-    across[0, 2], across[1, 0], across[1, 5] = -1.0 / k, 1.0, -1.0 / k**2
+    across[0, ROTATE_N], across[1, SHIFT_B], across[1, CURVATURE] = -1.0 / k, 1.0, -1.0 / k**2
     return CircleFit(
         centre=m + b / k,
         normal=_cross(t, b),
@@ -247,10 +229,28 @@ def fit_circle(points: np.ndarray, config: FitConfig | None = None, weights: np.
         log_likelihood=best.log_likelihood,
         distances=np.linalg.norm(best.residuals, axis=1),
         inlier_probability=best.inlier_probability,
-        normal_std_rad=float(np.sqrt(cov[3, 3] + cov[4, 4])),
-        centre_std=float(np.sqrt(np.trace(across @ cov @ across.T))),
-        radius_std=float(np.sqrt(cov[5, 5]) / k**2),
+        normal_std_rad=_std(cov, ROTATE_T, ROTATE_B),
+        centre_std=_std(across @ cov @ across.T, 0, 1),
+        radius_std=_std(cov, CURVATURE) / k**2,
     )
+
+
+def _parabola_start(p: np.ndarray, line: LineFit):
+    """Start (m, t, b, k) from the parabola q(s) = q0 + q1 s + q2 s^2 fitted, weighted by the line's inlier
+    probabilities, to the offsets q of the points from the line against their position s along it: the curvature
+    vector is 2 q2, the tangent u + q1, m = point + q0."""
+    u, w = line.direction, line.inlier_probability
+    x = p - line.point
+    along = x @ u
+    offset = x - np.outer(along, u)
+    design = np.c_[np.ones(len(p)), along, along**2]
+    coef = np.linalg.lstsq(design * w[:, None], offset * w[:, None], rcond=None)[0]
+    t = u + coef[1]
+    t /= np.linalg.norm(t)
+    curvature = 2.0 * (coef[2] - (coef[2] @ t) * t)
+    k = np.linalg.norm(curvature)
+    b = curvature / k if k > 1e-12 else _perpendicular_basis(t)[0]
+    return line.point + coef[0], t, b, float(k)
 
 
 def _kasa_start(p: np.ndarray, w: np.ndarray, plane: np.ndarray):
@@ -276,46 +276,122 @@ def _kasa_start(p: np.ndarray, w: np.ndarray, plane: np.ndarray):
     return c0 + b * (dist - radius), _cross(b, normal), b, 1.0 / radius
 
 
-def _circle_residuals(state, p: np.ndarray, hold_curvature: bool):
-    """Residuals (T, 2) = (signed in-plane distance - radius, height above the plane) and their Jacobian (T, 2, 6) in
-    the local parameters (shift of m along b, n; rotation about n, t, b; curvature, its column zero when held).
+# ---- the path model: a circle through m, or a line (k = 0) --------------------------------------------------
+# State (m, t, b, k): a point m on the path, an orthonormal frame (tangent t, b toward the centre, n = t x b) and the
+# signed curvature k (centre m + b / k). Smooth through k = 0, so short, nearly straight arcs are well conditioned.
+# Local parameters of a step, in this order:
+SHIFT_B, SHIFT_N, ROTATE_N, ROTATE_T, ROTATE_B, CURVATURE = range(6)
+_SHIFT_AXIS = {SHIFT_B: 1, SHIFT_N: 2}  # frame axis (t = 0, b = 1, n = 2) of each shift and rotation
+_ROTATION_AXIS = {ROTATE_N: 2, ROTATE_T: 0, ROTATE_B: 1}
+_ROTATION_SELECT = np.zeros((3, 3))  # row j: the frame axis of rotation parameter ROTATE_N + j
+for _j, _axis in enumerate(_ROTATION_AXIS.values()):
+    _ROTATION_SELECT[_j, _axis] = 1.0
+# d^2 c / d shift d rotation = e_rotation x e_shift, constant
+_SHIFT_ROTATION = np.zeros((3, 6, 6))
+for _i, _si in _SHIFT_AXIS.items():
+    for _j, _ri in _ROTATION_AXIS.items():
+        _SHIFT_ROTATION[:, _i, _j] = _SHIFT_ROTATION[:, _j, _i] = np.cross(np.eye(3)[_ri], np.eye(3)[_si])
 
-    With x, y, h the coordinates of p - m in (t, b, n), the radial residual is written without cancellation as
-    (k (x^2 + y^2) - 2 y) / (1 + S), S = sqrt(1 - 2 k y + k^2 (x^2 + y^2)): -y (the line) at k = 0, and
-    sign(k) (distance from the centre - radius) otherwise."""
+
+def _path_residuals(state, p: np.ndarray) -> np.ndarray:
+    """Residuals (T, 2) = (signed in-plane distance - radius, height above the plane) of the points from the path.
+
+    With (x, y, h) the coordinates of p - m in the frame (t, b, n), the radial residual is e = A / (1 + S),
+    A = k (x^2 + y^2) - 2 y, S = sqrt(1 + k A): -y (the line) at k = 0, sign(k) (distance from the centre -
+    radius) otherwise, without cancellation for small k."""
     m, t, b, k = state
-    v = p - m
-    x, y, h = v @ t, v @ b, v @ _cross(t, b)
-    rr = x * x + y * y
-    s = np.sqrt(np.maximum(1.0 - 2.0 * k * y + k * k * rr, 1e-24))
-    den = 1.0 + s
-    e = (k * rr - 2.0 * y) / den
-    e_x = (2.0 * k * x - e * k * k * x / s) / den
-    e_y = (2.0 * k * y - 2.0 - e * k * (k * y - 1.0) / s) / den
-    e_k = (rr - e * (k * rr - y) / s) / den
-    jac = np.zeros((len(p), 2, 6))
-    jac[:, 0, 0] = -e_y  # m along b: y -> y - 1
-    jac[:, 1, 1] = -1.0  # m along n: h -> h - 1
-    jac[:, 0, 2] = e_x * y - e_y * x  # rotation about n: x -> x + y w, y -> y - x w
-    jac[:, 0, 3] = e_y * h  # rotation about t: y -> y + h w, h -> h - y w
-    jac[:, 1, 3] = -y
-    jac[:, 0, 4] = -e_x * h  # rotation about b: x -> x - h w, h -> h + x w
-    jac[:, 1, 4] = x
-    if not hold_curvature:
-        jac[:, 0, 5] = e_k
+    c = (p - m) @ np.array([t, b, _cross(t, b)]).T
+    a = k * (c[:, 0] ** 2 + c[:, 1] ** 2) - 2.0 * c[:, 1]
     r = np.empty((len(p), 2))
-    r[:, 0], r[:, 1] = e, h
-    return r, jac
+    r[:, 0] = a / (1.0 + np.sqrt(np.maximum(1.0 + k * a, 1e-24)))
+    r[:, 1] = c[:, 2]
+    return r
 
 
-def _circle_retract(state, step):
-    """Apply a local step: shift m along b, n; rotate the frame by the rotation vector (w_n, w_t, w_b); add dk."""
+@dataclass(frozen=True)
+class _PathDerivatives:
+    """First and second derivatives of the residuals in the local parameters at a state (held ones zeroed).
+
+    A step moves the frame coordinates c = (x, y, h) to exp(-[w]x)(c - s_b e_b - s_n e_n) for the rotation vector
+    w; `dc` (T, 3, 6) is its first derivative, and its second derivative is a constant shift-rotation part plus
+    1/2 (e_b c_a + e_a c_b) - delta_ab c between rotations a, b. e(x, y, k) has gradient `grad_xy`, Hessian
+    `hess_xy` in (x, y), mixed derivatives `cross_k` (T, 6) with k, and second k-derivative `e_kk`."""
+
+    jac: np.ndarray
+    c: np.ndarray
+    dc: np.ndarray
+    grad_xy: np.ndarray
+    hess_xy: np.ndarray
+    cross_k: np.ndarray
+    e_kk: np.ndarray
+    held: tuple[int, ...]
+
+    def curvature(self, rho: np.ndarray) -> np.ndarray:
+        """sum_t sum_i rho[t, i] d^2 r[t, i] / d theta^2, (6, 6), for per-residual weights rho (T, 2)."""
+        dxy = self.dc[:, :2]
+        out = dxy.reshape(-1, 6).T @ ((rho[:, 0, None, None] * self.hess_xy) @ dxy).reshape(-1, 6)
+        beta = np.empty((len(rho), 3))  # weight of each frame coordinate's second derivative
+        beta[:, :2] = rho[:, :1] * self.grad_xy
+        beta[:, 2] = rho[:, 1]
+        out += np.einsum("u,uij->ij", beta.sum(axis=0), _SHIFT_ROTATION)
+        along, weight = self.c @ _ROTATION_SELECT.T, beta @ _ROTATION_SELECT.T
+        rot = slice(ROTATE_N, ROTATE_B + 1)
+        out[rot, rot] += 0.5 * (along.T @ weight + weight.T @ along) - np.eye(3) * np.sum(beta * self.c)
+        k_row = rho[:, 0] @ self.cross_k
+        out[CURVATURE, :] += k_row
+        out[:, CURVATURE] += k_row
+        out[CURVATURE, CURVATURE] += rho[:, 0] @ self.e_kk
+        if self.held:
+            held = list(self.held)
+            out[held, :] = 0.0
+            out[:, held] = 0.0
+        return out
+
+
+def _path_derivatives(state, p: np.ndarray, held: tuple[int, ...]) -> _PathDerivatives:
+    """Derivatives of `_path_residuals` in the local parameters (see `_PathDerivatives`); `held` ones are zero."""
+    m, t, b, k = state
+    c = (p - m) @ np.array([t, b, _cross(t, b)]).T
+    n = len(p)
+    dc = np.zeros((n, 3, 6))
+    for i, axis in _SHIFT_AXIS.items():
+        dc[:, axis, i] = -1.0
+    x, y, h = c[:, 0], c[:, 1], c[:, 2]  # d c / d rotation about axis e is -e x c:
+    dc[:, 0, ROTATE_N], dc[:, 1, ROTATE_N] = y, -x
+    dc[:, 1, ROTATE_T], dc[:, 2, ROTATE_T] = h, -y
+    dc[:, 0, ROTATE_B], dc[:, 2, ROTATE_B] = -h, x
+    a = k * (x * x + y * y) - 2.0 * y
+    s = np.sqrt(np.maximum(1.0 + k * a, 1e-24))
+    e = a / (1.0 + s)
+    # e(A, k): e_A = 1 / 2S, e_k = -e^2 / 2S, and their derivatives; A_x = 2 k x, A_y = 2 k y - 2, A_k = x^2 + y^2
+    e_a, e_k = 0.5 / s, -0.5 * e * e / s
+    e_aa, e_ak = -0.25 * k / s**3, -0.25 * a / s**3
+    a_x, a_y, a_k = 2.0 * k * x, 2.0 * k * y - 2.0, x * x + y * y
+    grad_xy = np.stack([e_a * a_x, e_a * a_y], axis=1)
+    hess_xy = np.empty((n, 2, 2))
+    hess_xy[:, 0, 0] = e_aa * a_x * a_x + 2.0 * k * e_a
+    hess_xy[:, 0, 1] = hess_xy[:, 1, 0] = e_aa * a_x * a_y
+    hess_xy[:, 1, 1] = e_aa * a_y * a_y + 2.0 * k * e_a
+    mixed = e_aa * a_k + e_ak
+    cross_k = (mixed * a_x + 2.0 * x * e_a)[:, None] * dc[:, 0] + (mixed * a_y + 2.0 * y * e_a)[:, None] * dc[:, 1]
+    e_kk = e_aa * a_k * a_k + 2.0 * e_ak * a_k + 0.5 * e**3 / s**2 + 0.25 * e * e * a / s**3
+    jac = np.empty((n, 2, 6))
+    jac[:, 0] = grad_xy[:, :1] * dc[:, 0] + grad_xy[:, 1:] * dc[:, 1]
+    jac[:, 0, CURVATURE] += e_a * a_k + e_k
+    jac[:, 1] = dc[:, 2]
+    if held:
+        jac[:, :, list(held)] = 0.0
+    return _PathDerivatives(jac, c, dc, grad_xy, hess_xy, cross_k, e_kk, tuple(held))
+
+
+def _retract(state, step):
+    """Apply a local step: shift m along b, n; rotate the frame by the rotation vector (w_n n + w_t t + w_b b); add dk."""
     m, t, b, k = state
     n = _cross(t, b)
-    omega = step[2] * n + step[3] * t + step[4] * b
+    omega = step[ROTATE_N] * n + step[ROTATE_T] * t + step[ROTATE_B] * b
     angle = np.linalg.norm(omega)
     rotation = axis_angle_matrix(omega / angle, angle) if angle > 0 else np.eye(3)
-    return m + step[0] * b + step[1] * n, rotation @ t, rotation @ b, k + step[5]
+    return m + step[SHIFT_B] * b + step[SHIFT_N] * n, rotation @ t, rotation @ b, k + step[CURVATURE]
 
 
 # ---- maximum likelihood --------------------------------------------------------------------------------------
@@ -327,37 +403,28 @@ class _Optimum:
     residuals: np.ndarray
     log_likelihood: float
     inlier_probability: np.ndarray
-    covariance: np.ndarray  # of the path parameters, in the local chart at `state`
+    covariance: np.ndarray  # of the 6 local path parameters at `state` (zero rows for held ones)
 
 
-def _maximise(residuals, retract, state, log_u: float, config: FitConfig) -> _Optimum:
+def _maximise(p: np.ndarray, state, held: tuple[int, ...], log_u: float, config: FitConfig) -> _Optimum:
     """Damped Newton (Levenberg-Marquardt) ascent of the mixture log-likelihood, jointly in the path (a local chart
-    at `state`, re-centred every step by `retract`), tau (s^2 = sigma_floor^2 + exp(2 tau)) and eta = logit(eps).
-
-    The gradient is analytic; the Hessian is its forward difference, because a Gauss-Newton approximation is far
-    off where a parameter mostly rotates the residual vectors (the plane's tilt about a short arc's tangent)."""
+    at `state`, re-centred every step), tau (s^2 = sigma_floor^2 + exp(2 tau)) and eta = logit(eps), with the exact
+    Hessian (a Gauss-Newton one is far off where a step mostly rotates the residual vectors, as the plane's tilt
+    about a short arc's tangent does)."""
     floor2 = config.sigma_floor**2
     tau_range = (np.log(config.sigma_floor) - 5.0, np.log(config.sigma_floor) + 35.0)  # below: exp(2 tau) << floor
-
-    def gradient(step, r, jac):
-        """Gradient at the current state and nuisance moved by `step` (residuals recomputed only if the path moves)."""
-        if step[:-2].any():
-            r, jac = residuals(retract(state, step[:-2]))
-        return _scores(r, jac, nuisance + step[-2:], log_u, floor2).sum(axis=0)
-
-    r, jac = residuals(state)
+    r, deriv = _path_residuals(state, p), _path_derivatives(state, p, held)
     tau0 = 0.5 * np.log(max(np.median((r**2).sum(axis=1)) / (2 * np.log(2)), floor2))  # 2-D Gaussian: 2 ln2 s^2
     nuisance = np.array([np.clip(tau0, *tau_range), np.log(0.05 / 0.95)])
     log_l = _log_likelihood(r, nuisance, log_u, floor2).sum()
     damping = 1e-3
     for _ in range(config.max_iterations):
-        grad = _scores(r, jac, nuisance, log_u, floor2).sum(axis=0)
-        hess = _hessian(gradient, grad, r, jac, nuisance[0], floor2)
+        grad, hess = _derivatives(r, deriv, nuisance, log_u, floor2)
         for _ in range(30):
             step = -np.linalg.solve(hess + damping * np.diag(np.abs(np.diag(hess)) + 1e-12), grad)
-            cand = retract(state, step[:-2])
+            cand = _retract(state, step[:-2])
             cand_nuisance = np.array([np.clip(nuisance[0] + step[-2], *tau_range), np.clip(nuisance[1] + step[-1], *ETA_RANGE)])
-            cand_r, cand_jac = residuals(cand)
+            cand_r = _path_residuals(cand, p)
             cand_log_l = _log_likelihood(cand_r, cand_nuisance, log_u, floor2).sum()
             if cand_log_l >= log_l:
                 break
@@ -365,15 +432,15 @@ def _maximise(residuals, retract, state, log_u: float, config: FitConfig) -> _Op
         else:
             break  # no step gains: converged to the precision of the arithmetic
         gain = cand_log_l - log_l
-        state, nuisance, r, jac, log_l = cand, cand_nuisance, cand_r, cand_jac, cand_log_l
+        state, nuisance, r, log_l = cand, cand_nuisance, cand_r, cand_log_l
+        deriv = _path_derivatives(state, p, held)
         damping = max(damping / 10.0, 1e-12)
         if gain <= 1e-10 * (1.0 + abs(log_l)):
             break
-    # sandwich covariance with eps held (it may sit on its bound): path and tau
-    scores = _scores(r, jac, nuisance, log_u, floor2)
-    hess = _hessian(gradient, scores.sum(axis=0), r, jac, nuisance[0], floor2, hold_eps=True)
-    h_inv = np.linalg.pinv(hess[:-1, :-1])
-    cov = h_inv @ (scores[:, :-1].T @ scores[:, :-1]) @ h_inv
+    # sandwich covariance of path and tau, eps held (it may sit on its bound)
+    scores = _scores(r, deriv.jac, nuisance, log_u, floor2)[:, :-1]
+    h_inv = np.linalg.pinv(_derivatives(r, deriv, nuisance, log_u, floor2)[1][:-1, :-1])
+    cov = h_inv @ (scores.T @ scores) @ h_inv
     log_in, log_p = _log_terms(r, nuisance, log_u, floor2)
     return _Optimum(
         state=state,
@@ -400,35 +467,58 @@ def _log_likelihood(r, nuisance, log_u, floor2) -> np.ndarray:
 
 
 def _scores(r, jac, nuisance, log_u, floor2):
-    """Per-point gradients (T, k + 2) of -ln L in (path parameters, tau, eta), with gamma the inlier probability:
-    path gamma J^T r / v, tau gamma (1/v - |r|^2 / 2v^2) dv/dtau, eta gamma + eps - 1."""
+    """Per-point gradients (T, 8) of -ln L in (path parameters, tau, eta), with gamma the inlier probability and
+    v = s^2: path gamma J^T r / v, tau gamma (1/v - |r|^2 / 2v^2) dv/dtau, eta gamma + eps - 1."""
     tau, eta = nuisance
-    a = 2.0 * np.exp(2 * tau)  # dv / dtau
-    v = floor2 + a / 2
+    dv = 2.0 * np.exp(2 * tau)
+    v = floor2 + dv / 2
     log_in, log_p = _log_terms(r, nuisance, log_u, floor2)
     gamma = np.exp(log_in - log_p)
     out = np.empty((len(r), jac.shape[2] + 2))
     out[:, :-2] = (gamma / v)[:, None] * np.einsum("tik,ti->tk", jac, r)
-    out[:, -2] = gamma * (1.0 / v - (r**2).sum(axis=1) / (2 * v * v)) * a
+    out[:, -2] = gamma * (1.0 / v - (r**2).sum(axis=1) / (2 * v * v)) * dv
     out[:, -1] = gamma + 1.0 / (1.0 + np.exp(-eta)) - 1.0
     return out
 
 
-def _hessian(gradient, grad, r, jac, tau, floor2, hold_eps=False):
-    """Forward-difference Hessian (symmetrised) of -ln L in (path, tau, eta) from its analytic gradient, each step
-    1e-4 of the parameter's Gauss-Newton standard deviation; parameters with an all-zero Jacobian column (held), and
-    eta with `hold_eps`, are skipped (zero rows)."""
-    v = floor2 + np.exp(2 * tau)
-    curvature = np.r_[(jac**2).sum(axis=(0, 1)) / v, 4.0 * len(jac), 0.0 if hold_eps else 0.25 * len(jac)]
-    hess = np.zeros((len(grad), len(grad)))
-    for i in np.flatnonzero(curvature > 0):
-        step = np.zeros(len(grad))
-        step[i] = 1e-4 / np.sqrt(curvature[i])
-        hess[:, i] = (gradient(step, r, jac) - grad) / step[i]
-    return 0.5 * (hess + hess.T)
+def _derivatives(r, deriv: _PathDerivatives, nuisance, log_u, floor2):
+    """Gradient (8,) and exact Hessian (8, 8) of -ln L in (path parameters, tau, eta). With z = |r|^2, gamma the
+    inlier probability, dgamma/dv = gamma (1 - gamma)(z / 2v^2 - 1/v) and dgamma/deta = -gamma (1 - gamma)."""
+    jac = deriv.jac
+    tau, eta = nuisance
+    dv = 2.0 * np.exp(2 * tau)
+    v = floor2 + dv / 2
+    eps = 1.0 / (1.0 + np.exp(-eta))
+    z = (r**2).sum(axis=1)
+    log_in, log_p = _log_terms(r, nuisance, log_u, floor2)
+    gamma = np.exp(log_in - log_p)
+    mix = gamma * (1.0 - gamma)
+    jr = np.einsum("tik,ti->tk", jac, r)
+    k = jac.shape[2]
+    grad = _scores(r, jac, nuisance, log_u, floor2).sum(axis=0)
+    hess = np.empty((k + 2, k + 2))
+    weighted = (gamma / v)[:, None, None] * jac
+    hess[:k, :k] = (
+        weighted.reshape(-1, k).T @ jac.reshape(-1, k)
+        + deriv.curvature((gamma / v)[:, None] * r)
+        - (mix / v**2 * jr.T) @ jr
+    )
+    dgamma_dv = mix * (z / (2 * v * v) - 1.0 / v)
+    hess[:k, k] = hess[k, :k] = ((dgamma_dv / v - gamma / v**2) * dv) @ jr
+    hess[:k, k + 1] = hess[k + 1, :k] = -(mix / v) @ jr
+    radial = 1.0 / v - z / (2 * v * v)
+    hess[k, k] = np.sum((dgamma_dv * radial + gamma * (z / v**3 - 1.0 / v**2)) * dv * dv + gamma * radial * 2 * dv)
+    hess[k, k + 1] = hess[k + 1, k] = -np.sum(mix * radial) * dv
+    hess[k + 1, k + 1] = np.sum(eps * (1.0 - eps) - mix)
+    return grad, hess
 
 
 # ---- shared pieces -------------------------------------------------------------------------------------------
+def _std(cov: np.ndarray, *indices: int) -> float:
+    """Root of the summed variances (clipped at 0: an ill-conditioned fit can round one slightly negative)."""
+    return float(np.sqrt(max(sum(cov[i, i] for i in indices), 0.0)))
+
+
 def _outlier_log_density(p: np.ndarray) -> float:
     """ln u of the uniform outlier density over a disc of radius D = twice the largest distance from the median."""
     reach = 2.0 * np.linalg.norm(p - np.median(p, axis=0), axis=1).max()
@@ -436,9 +526,10 @@ def _outlier_log_density(p: np.ndarray) -> float:
 
 
 def _trim_weights(p: np.ndarray) -> np.ndarray:
-    """Initial weights: 0 for gross outliers (farther than 3x the median distance from the median point), else 1."""
+    """Initial weights: 0 for gross outliers, farther from the median point than 2.5x the 90th percentile of that
+    distance (a percentile, not the median, because a probe dwells: half its points may sit in one place), else 1."""
     d = np.linalg.norm(p - np.median(p, axis=0), axis=1)
-    return (d <= 3.0 * np.median(d) + 1e-12).astype(np.float64)
+    return (d <= 2.5 * np.percentile(d, 90) + 1e-12).astype(np.float64)
 
 
 def _centred(p: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexbench.estimation.fit import _circle_residuals
+from flexbench.estimation.fit import _path_derivatives
 from flexbench.objects.model import FlexJointType, axis_angle_matrix
 
 
@@ -87,7 +87,7 @@ def axis_bound_deg(trajectory: SyntheticTrajectory, noise: float) -> float:
     m = trajectory.clean[len(trajectory.clean) // 2]
     b = (c - m) / r
     t = np.cross(b, trajectory.axis)
-    _, jac = _circle_residuals((m, t, b, 1.0 / r), trajectory.clean, False)
+    jac = _path_derivatives((m, t, b, 1.0 / r), trajectory.clean, ()).jac
     cov = np.linalg.inv(np.einsum("tik,til->kl", jac, jac)) * noise**2
     return float(np.degrees(np.sqrt(cov[3, 3] + cov[4, 4])))
 
