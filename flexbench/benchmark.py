@@ -7,7 +7,7 @@ evaluation episodes to MCAP, then write results_raw.csv, the transfer matrix and
     OUT/train/<backend>_<joint>_s<seed>/     run folders (run card, policy, learning curve CSV + PNG)
     OUT/recordings/<policy>_on_<backend>.mcap
     OUT/results/results_raw.csv
-    OUT/leaderboard/leaderboard.csv, .md, .png, transfer_matrix.png
+    OUT/leaderboard/leaderboard.csv, .md, .png, transfer_matrix.md, .png
 """
 
 from __future__ import annotations

@@ -168,16 +168,25 @@ def to_markdown(rows: Sequence[LeaderboardRow]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def transfer_matrix(rows: Sequence[LeaderboardRow], method: str = "flex") -> tuple[list[str], list[str], list[list[float]]]:
-    """Train-backend x eval-backend matrix of success (mean over categories) for one method."""
+def matrix_over_categories(rows: Sequence[LeaderboardRow]) -> tuple[list[str], list[str], list[list[float]]]:
+    """Train-backend x eval-backend matrix of success (mean over categories) of every trained method; row labels
+    are "method: train backend". Baselines that are not trained (train backend "none") are left out."""
     cells: dict[tuple[str, str], list[float]] = defaultdict(list)
     for r in rows:
-        if r.method == method:
-            cells[(r.train_backend, r.eval_backend)].append(r.success_mean)
+        if r.train_backend != "none":
+            cells[(f"{r.method}: {r.train_backend}", r.eval_backend)].append(r.success_mean)
     train = sorted({k[0] for k in cells})
     evals = sorted({k[1] for k in cells})
     matrix = [[_mean(cells.get((t, e), [])) for e in evals] for t in train]
     return train, evals, matrix
+
+
+def matrix_markdown(train: list[str], evals: list[str], matrix: list[list[float]]) -> str:
+    """The transfer matrix as a Markdown table (rows: method and training backend; columns: evaluation backend)."""
+    lines = ["| trained on \\ evaluated on | " + " | ".join(evals) + " |", "|---|" + "---|" * len(evals)]
+    for label, cells in zip(train, matrix):
+        lines.append(f"| {label} | " + " | ".join("" if math.isnan(v) else f"{v:.3f}" for v in cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def plot_matrix(train: list[str], evals: list[str], matrix: list[list[float]], path: Path, title: str) -> None:
@@ -241,13 +250,14 @@ def plot_leaderboard(rows: Sequence[LeaderboardRow], path: Path) -> None:
 
 
 def build(results: Sequence[Path], out: Path) -> list[LeaderboardRow]:
-    """Read raw results, write leaderboard.csv, leaderboard.md, leaderboard.png and transfer_matrix.png to `out`."""
+    """Read raw results, write leaderboard.csv/.md/.png and transfer_matrix.md/.png to `out`."""
     rows = aggregate(read_raw(results))
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "leaderboard.csv")
     (out / "leaderboard.md").write_text(to_markdown(rows), encoding="utf-8")
     plot_leaderboard(rows, out / "leaderboard.png")
-    train, evals, matrix = transfer_matrix(rows)
+    train, evals, matrix = matrix_over_categories(rows)
     if train:
-        plot_matrix(train, evals, matrix, out / "transfer_matrix.png", "FLEX force-space success")
+        (out / "transfer_matrix.md").write_text(matrix_markdown(train, evals, matrix), encoding="utf-8")
+        plot_matrix(train, evals, matrix, out / "transfer_matrix.png", "force-space success (mean over categories)")
     return rows

@@ -8,7 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from flexbench.cli.main import app
-from flexbench.leaderboard import LeaderboardError, aggregate, build, read_raw, t_quantile_975
+from flexbench.leaderboard import (LeaderboardError, aggregate, build, matrix_markdown, matrix_over_categories, read_raw,
+                                   t_quantile_975)
 
 COLUMNS = ["run_id", "method", "train_backend", "eval_backend", "robot", "object_id", "object_category", "split",
            "seed", "n_episodes", "success_rate", "train_env_steps", "wall_time_s", "hardware", "flexbench_version",
@@ -67,7 +68,7 @@ def test_build_is_byte_for_byte_deterministic(tmp_path):
     src = write_raw(tmp_path / "raw" / "results_raw.csv", rows)
     build([src], tmp_path / "one")
     build([src.parent], tmp_path / "two")
-    for name in ("leaderboard.csv", "leaderboard.md", "leaderboard.png", "transfer_matrix.png"):
+    for name in ("leaderboard.csv", "leaderboard.md", "leaderboard.png", "transfer_matrix.md", "transfer_matrix.png"):
         assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
 
 
@@ -81,3 +82,16 @@ def test_bad_input_names_file_and_field(tmp_path):
         read_raw([tmp_path / "x.csv"])
     res = CliRunner().invoke(app, ["leaderboard", "--results", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "no such file" in res.output
+
+
+def test_matrix_averages_categories_and_leaves_out_untrained_baselines(tmp_path):
+    rows = [row(0, "a", 1.0, cat="cabinet", ev="sapien"), row(0, "m", 0.5, cat="microwave", ev="sapien"),
+            row(0, "a", 0.2, cat="cabinet", ev="mujoco", train="pybullet"),
+            row(0, "a", 1.0, method="analytic", train="none", ev="sapien")]
+    lb = aggregate(read_raw([write_raw(tmp_path / "results_raw.csv", rows)]))
+    train, evals, matrix = matrix_over_categories(lb)
+    assert train == ["flex: mujoco", "flex: pybullet"] and evals == ["mujoco", "sapien"]
+    assert math.isnan(matrix[0][0]) and matrix[0][1] == pytest.approx(0.75)
+    assert matrix[1][0] == pytest.approx(0.2) and math.isnan(matrix[1][1])
+    md = matrix_markdown(train, evals, matrix)
+    assert "| flex: mujoco |  | 0.750 |" in md and "| flex: pybullet | 0.200 |  |" in md
