@@ -90,8 +90,8 @@ class CircleFit:
 class JointEstimate:
     """The estimated joint. `axis` is a unit vector signed so that the trajectory's first motion is positive along
     it (prismatic) or about it by the right-hand rule (revolute). `origin` is the circle centre (a point on the
-    axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN for a
-    prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
+    axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN
+    for a prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
     (positive: revolute). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
 
     joint_type: FlexJointType
@@ -203,7 +203,8 @@ def fit_circle(points: np.ndarray, config: FitConfig | None = None, line: LineFi
     trim = _trim_weights(p)
     log_u = _outlier_log_density(p)
     k_min = 1.0 / config.max_radius
-    starts = [_kasa_start(p, trim, np.linalg.svd(_centred(p, trim), full_matrices=False)[2][:2]), _parabola_start(p, line)]
+    plane = np.linalg.svd(_centred(p, trim), full_matrices=False)[2][:2]
+    starts = [_kasa_start(p, trim, plane), _parabola_start(p, line)]
     d0, d1 = (np.linalg.norm(_path_residuals(st, p), axis=1) for st in starts)
     if np.abs(d1 - d0).max() <= 0.1 * np.median(d0) + config.sigma_floor:
         starts = starts[:1]  # the same circle
@@ -385,7 +386,7 @@ def _path_derivatives(state, p: np.ndarray, held: tuple[int, ...]) -> _PathDeriv
 
 
 def _retract(state, step):
-    """Apply a local step: shift m along b, n; rotate the frame by the rotation vector (w_n n + w_t t + w_b b); add dk."""
+    """Apply a local step: shift m along b, n; rotate the frame by the rotation vector w_n n + w_t t + w_b b; add dk."""
     m, t, b, k = state
     n = _cross(t, b)
     omega = step[ROTATE_N] * n + step[ROTATE_T] * t + step[ROTATE_B] * b
@@ -423,7 +424,9 @@ def _maximise(p: np.ndarray, state, held: tuple[int, ...], log_u: float, config:
         for _ in range(30):
             step = -np.linalg.solve(hess + damping * np.diag(np.abs(np.diag(hess)) + 1e-12), grad)
             cand = _retract(state, step[:-2])
-            cand_nuisance = np.array([np.clip(nuisance[0] + step[-2], *tau_range), np.clip(nuisance[1] + step[-1], *ETA_RANGE)])
+            cand_nuisance = np.array(
+                [np.clip(nuisance[0] + step[-2], *tau_range), np.clip(nuisance[1] + step[-1], *ETA_RANGE)]
+            )
             cand_r = _path_residuals(cand, p)
             cand_log_l = _log_likelihood(cand_r, cand_nuisance, log_u, floor2).sum()
             if cand_log_l >= log_l:
@@ -507,7 +510,9 @@ def _derivatives(r, deriv: _PathDerivatives, nuisance, log_u, floor2):
     hess[:k, k] = hess[k, :k] = ((dgamma_dv / v - gamma / v**2) * dv) @ jr
     hess[:k, k + 1] = hess[k + 1, :k] = -(mix / v) @ jr
     radial = 1.0 / v - z / (2 * v * v)
-    hess[k, k] = np.sum((dgamma_dv * radial + gamma * (z / v**3 - 1.0 / v**2)) * dv * dv + gamma * radial * 2 * dv)
+    hess[k, k] = np.sum(
+        (dgamma_dv * radial + gamma * (z / v**3 - 1.0 / v**2)) * dv * dv + gamma * radial * 2 * dv
+    )
     hess[k, k + 1] = hess[k + 1, k] = -np.sum(mix * radial) * dv
     hess[k + 1, k + 1] = np.sum(eps * (1.0 - eps) - mix)
     return grad, hess
