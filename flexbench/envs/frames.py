@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexbench.geometry import cross
 from flexbench.objects.model import FlexJointType
 
 _TINY = 1e-9
@@ -22,16 +23,6 @@ def rotate_yaw(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Vectors v (N, 3) rotated by `yaw` (N,) about world z (the base-pose convention of flexbench scenes)."""
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a x b for (N, 3) arrays (a or b may be one (3,) vector); 3x faster than np.cross for small N."""
-    a, b = np.broadcast_arrays(a, b)
-    c = np.empty(a.shape)
-    c[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    c[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    c[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return c
 
 
 def unit(v: np.ndarray) -> np.ndarray:

@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from flexbench.envs.frames import axis_frames, cross, rotate, rotate_back, unit
+from flexbench.envs.frames import axis_frames, rotate, rotate_back, unit
+from flexbench.geometry import cross
 from flexbench.objects.model import FlexJointType
 
 POLICY_FILE = "policy.pt"
