@@ -30,6 +30,7 @@ from flexbench.backends import BackendError, load_backend
 from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
 from flexbench.objects.splits import SplitError, load_split_objects
 from flexbench.recording import McapRecorder
+from flexbench.recording.recorder import VIEWER_EVERY
 from flexbench.recording.rollout import RandomPolicy
 from flexbench.recording.writer import COMPRESSION_LEVEL
 
@@ -40,6 +41,8 @@ class NullRecorder:
     """Takes the env's recorder calls and does nothing: what the env itself spends on recording."""
 
     def begin_episode(self, instance, meta) -> None: ...
+
+    def log_initial(self, *rows) -> None: ...
 
     def log_step(self, *rows) -> None: ...
 
@@ -116,7 +119,7 @@ def main() -> int:
     parser.add_argument("--num-envs", type=int, default=24)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--viewer-every", type=int, default=1)
+    parser.add_argument("--viewer-every", type=int, default=VIEWER_EVERY)
     args = parser.parse_args()
     console = Console(width=150)
     try:

@@ -193,7 +193,7 @@ def test_a_killed_file_streams_every_flushed_episode(tmp_path):
     from flexbench.recording.recover import recover
 
     path = tmp_path / "open.mcap"
-    rec = McapRecorder(path, {})
+    rec = McapRecorder(path, {}, viewer_every=1)
     rng = np.random.default_rng(1)
     for e in range(3):
         rec.begin_episode(0, EpisodeMeta(e, 0, "b", "v", "o", "c", "prismatic"))

@@ -24,7 +24,7 @@ def record(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the env and the random policy.")] = 0,
     num_envs: Annotated[int, typer.Option("--num-envs", min=1, help="Parallel env slots per joint type.")] = 8,
     episode_steps: Annotated[int, typer.Option("--episode-steps", min=1, help="Time limit per episode (0.05 s steps).")] = 200,
-    viewer_every: Annotated[int, typer.Option("--viewer-every", min=0, help="Write /tf and force arrows every k-th step (0: never).")] = 1,
+    viewer_every: Annotated[int, typer.Option("--viewer-every", min=0, help="Write /tf and force arrows every k-th control step (0: never); the full per-step record is always written.")] = 4,
 ) -> None:
     """Roll a policy out in the force-space env and record every episode to one MCAP file.
 

@@ -10,7 +10,7 @@ File layout (all documented choices):
   row 0 of every episode with `log_initial` (the state before any force: t 0, zero force and reward), then one
   row per control step, so an episode of T control steps has T + 1 rows and every force has its state.
 - `/tf` (`foxglove.FrameTransforms`) and `/flexbench/force` (`foxglove.SceneUpdate` arrow) every `viewer_every`-th
-  step of each episode (steps 0, k, 2k, ...; 0 turns them off); see `flexbench.recording.viewer`. They are derived
+  step of each episode (steps 0, k, 2k, ...; default VIEWER_EVERY = 4, i.e. 5 Hz; 0 turns them off); see `flexbench.recording.viewer`. They are derived
   data: the recorder encodes them `VIEWER_BATCH_STEPS` steps at a time (several episodes per chunk), after the
   episodes' own chunks, so their per-episode cost is shared; after a kill, `recover` rebuilds the missing ones
   from the step records.
@@ -50,6 +50,10 @@ from flexbench.recording.writer import McapWriter, MessageBlock
 EPISODE_GAP_NS = 1_000_000_000
 CHUNK_TARGET_BYTES = 4 * 2**20
 VIEWER_BATCH_STEPS = 4096  # viewer messages are written for this many steps at a time
+# Default viewer rate: /tf and force arrows every 4th control step (5 Hz of the 20 Hz control). Encoding them every
+# step costs ~4.5x the rest of the recorder (measured by benchmarks/recording.py: 5.8 vs 1.3 us per step), which
+# would break the 10 % recording budget on MuJoCo; the full per-step record on /flexbench/step is always 20 Hz.
+VIEWER_EVERY = 4
 _VIEWER_FIELDS = ("log_time", "publish_time", "step", "link_pose", "force", "point")
 _INITIAL_CAPACITY = 256
 _RECORDING_LIBRARIES = ("mcap", "foxglove-schemas-protobuf", "protobuf", "zstandard", "pyarrow")
@@ -95,7 +99,7 @@ class McapRecorder:
     """
 
     def __init__(self, path: str | Path, run_meta: dict, attachments: dict[str, bytes] | None = None,
-                 viewer_every: int = 1) -> None:
+                 viewer_every: int = VIEWER_EVERY) -> None:
         if viewer_every < 0:
             raise ValueError(f"viewer_every must be >= 0 (0: no viewer topics), got {viewer_every}")
         self.path = Path(path)

@@ -20,7 +20,7 @@ from flexbench.backends import load_backend
 from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
 from flexbench.learn.policy import AnalyticPolicy, Policy, PolicyError, load_policy
 from flexbench.objects.model import ArticulatedObject
-from flexbench.recording.recorder import McapRecorder
+from flexbench.recording.recorder import VIEWER_EVERY, McapRecorder
 
 
 @dataclass
@@ -50,7 +50,7 @@ class RecordConfig:
     seed: int = 0
     num_envs: int = 8
     episode_steps: int = 200
-    viewer_every: int = 1
+    viewer_every: int = VIEWER_EVERY
 
 
 def share_episodes(total: int, counts: list[int]) -> list[int]:
