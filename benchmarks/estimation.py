@@ -113,7 +113,7 @@ def main() -> int:
         print("error: --trials: expected >= 1", file=sys.stderr)
         return 2
     names = [b for b in args.backends.split(",") if b]
-    console = Console()
+    console = Console(width=120)
     try:
         with Progress(console=console, transient=True) as progress:
             cells, cpu_per_fit = synthetic_grid(args.trials, args.seed, progress)

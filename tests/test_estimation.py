@@ -4,7 +4,7 @@ the likelihood bookkeeping and the degenerate inputs.
 The accuracy tests cover every cell of arc angle x radius x noise where the data can tell an arc from a line:
 `curvature_snr` (sum of squared arc-to-best-line distances over the noise variance) >= 50. Below that no
 estimator can reach 99 % (the line-vs-circle likelihood ratio is then a noncentral chi-square with a small
-non-centrality against a BIC threshold of 2 ln T); benchmarks/estimation.py prints the whole grid. With 160
+non-centrality against a BIC threshold of 2 ln 2T); benchmarks/estimation.py prints the whole grid. With 160
 points that admits, at 2 mm noise, 10 deg arcs of 1 m radius and 30 deg arcs of 0.1 m.
 """
 
@@ -20,7 +20,7 @@ from flexbench.objects.model import axis_angle_matrix
 ANGLES_DEG = (10, 20, 45, 90)
 RADII = (0.1, 0.3, 1.0)
 NOISES = (0.0, 0.5e-3, 1e-3, 2e-3)
-TRIALS = 6
+TRIALS = 8
 MIN_SNR = 50.0
 
 
@@ -66,8 +66,11 @@ def test_type_accuracy_on_arcs_and_lines(grid_results):
         rows = [(cell, est.joint_type == kind) for cell, traj, est in grid_results if traj.joint_type == kind]
         accuracy = np.mean([ok for _, ok in rows])
         assert accuracy >= 0.99, f"{kind}: type accuracy {accuracy:.3f} over {len(rows)} trajectories"
-        wrong_cells = {cell for cell, ok in rows if not ok}
-        assert len(wrong_cells) <= 2, f"{kind}: wrong types in cells {sorted(wrong_cells)}"
+        per_cell: dict = {}
+        for cell, ok in rows:
+            per_cell.setdefault(cell, []).append(ok)
+        worst = min(per_cell, key=lambda c: np.mean(per_cell[c]))
+        assert np.mean(per_cell[worst]) >= 0.75, f"{kind}: cell {worst} accuracy {np.mean(per_cell[worst]):.2f}"
 
 
 def test_axis_error_at_1mm_noise_where_the_bound_allows(grid_results):
@@ -138,7 +141,7 @@ def test_likelihood_bookkeeping_and_bic_choice():
     for traj in (arc_trajectory(rng, 20, 0.3, 1e-3), line_trajectory(rng, 0.1, 1e-3)):
         est = estimate_joint(traj.points)
         assert est.log_likelihood_ratio == pytest.approx(est.circle.log_likelihood - est.line.log_likelihood)
-        assert est.bic_margin == pytest.approx(2 * est.log_likelihood_ratio - 2 * np.log(len(traj.points)))
+        assert est.bic_margin == pytest.approx(2 * est.log_likelihood_ratio - 2 * np.log(2 * len(traj.points)))
         assert (est.joint_type == "revolute") == (est.bic_margin > 0)
         assert est.sigma == pytest.approx(1e-3, rel=0.2)
 

@@ -17,9 +17,12 @@ finite on noise-free data (sigma_floor is a measurement resolution); eps lies in
 eps are found together by a damped Newton ascent (`_maximise`).
 
 Selection. ln L of each model at its maximum; the log-likelihood ratio is ln L_circle - ln L_line. Parameters:
-line 4 (point 2, direction 2), circle 6 (centre 3, normal 2, radius 1), both + s and eps, so with
-BIC = k ln T - 2 ln L the circle wins iff ln L_circle - ln L_line > ln T. The radius is bounded by `max_radius`
-(rho), so a nearly straight path cannot be explained by a huge circle either.
+line 4 (point 2, direction 2), circle 6 (centre 3, normal 2, radius 1), both + s and eps. BIC = k ln n - 2 ln L
+with n = 2T, the number of scalar residuals the likelihood scores (two per point), so the circle wins iff
+ln L_circle - ln L_line > ln 2T. On a straight path 2 (ln L_circle - ln L_line) is about chi-square(2) (exactly
+2T ln(1 + 2F / (2T - 6)), F ~ F(2, 2T - 6), for Gaussian noise), so a line is called revolute with probability
+about 1 / 2T, the chi-square(2) tail beyond 2 ln 2T (half the rate of ln T). The radius is bounded by
+`max_radius` (rho), so a nearly straight path cannot be explained by a huge circle either.
 
 Uncertainty. The robust (sandwich) covariance H^-1 M H^-1 of the path parameters from the per-point scores
 (M) and the Hessian of -ln L (H), reported as the axis direction's angular standard deviation (the root of the
@@ -117,7 +120,7 @@ def estimate_joint(points: np.ndarray, config: FitConfig | None = None) -> Joint
     circle = fit_circle(p, config, line)
     n = len(p)
     llr = circle.log_likelihood - line.log_likelihood
-    bic_margin = 2.0 * llr - (6 - 4) * np.log(n)
+    bic_margin = 2.0 * llr - (6 - 4) * np.log(2 * n)
     if bic_margin > 0:
         inlier = circle.inlier_probability >= 0.5
         axis = _first_motion_sign(_angles(p, circle.centre, circle.normal), inlier) * circle.normal
