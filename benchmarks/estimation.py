@@ -27,7 +27,7 @@ from rich.table import Table
 
 from flexbench.backends import BackendError, make_backend
 from flexbench.estimation import EstimationError, estimate_joint
-from flexbench.estimation.probe import probe, set_open_fraction
+from flexbench.estimation.probe import probe, set_open_fraction, world_directions
 from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
 from flexbench.estimation.truth import estimate_error
 from flexbench.objects.splits import SplitError, load_split_objects
@@ -88,13 +88,14 @@ def backend_rows(names: list[str], seed: int, progress: Progress) -> tuple[dict,
         with make_backend(name) as backend:
             backend.build(objects, poses)
             set_open_fraction(backend, OPEN)
+            opening = world_directions(backend, ("forward",))[0]
             start = time.process_time()
             trajectories = probe(backend, handles)
             probe_cpu = time.process_time() - start
         rows = []
-        for obj, pose, traj in zip(objects, poses, trajectories):
+        for obj, pose, traj, forward in zip(objects, poses, trajectories, opening):
             try:
-                err = estimate_error(estimate_joint(traj), obj, pose, traj[0])
+                err = estimate_error(estimate_joint(traj, positive_direction=forward), obj, pose, traj[0])
                 rows.append((err.type_correct, err.axis_error_deg, err.origin_error_m * 1e3))
             except EstimationError:
                 rows.append((False, float("nan"), float("nan")))

@@ -136,6 +136,20 @@ def test_first_motion_sets_the_sign():
     assert est.joint_type == "revolute" and _angle_deg(est.axis, -axis) < 1e-3  # first turned clockwise about +z
 
 
+def test_positive_direction_sets_the_sign():
+    """A known opening direction wins over the first motion; one across the path is ignored. The line goes 1 cm
+    forward (a part pulled against its limit), then 5 cm back: its first clear motion is the backward leg."""
+    direction = np.array([0.6, 0.8, 0.0])
+    line = np.outer(np.r_[np.linspace(0.0, 0.01, 20), np.linspace(0.01, -0.05, 100)], direction)
+    assert _angle_deg(estimate_joint(line).axis, -direction) < 1e-3
+    assert _angle_deg(estimate_joint(line, positive_direction=direction + [0, 0, 0.3]).axis, direction) < 1e-3
+    assert _angle_deg(estimate_joint(line, positive_direction=np.array([-0.8, 0.6, 0.0])).axis, -direction) < 1e-3
+    axis, spoke = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.0])
+    arc = np.stack([axis_angle_matrix(axis, a) @ spoke for a in np.linspace(0.0, 0.3, 60)])
+    pull = np.array([0.0, -1.0, 0.2])  # at the start (0.3, 0, 0) this turns the point clockwise about +z
+    assert _angle_deg(estimate_joint(arc, positive_direction=pull).axis, -axis) < 1e-3
+
+
 def test_likelihood_bookkeeping_and_bic_choice():
     rng = np.random.default_rng(5)
     for traj in (arc_trajectory(rng, 20, 0.3, 1e-3), line_trajectory(rng, 0.1, 1e-3)):

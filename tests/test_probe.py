@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from flexbench.backends import make_backend
 from flexbench.cli.main import app
 from flexbench.estimation import estimate_joint
-from flexbench.estimation.probe import ProbeConfig, handle_frame_directions, probe, set_open_fraction
+from flexbench.estimation.probe import ProbeConfig, handle_frame_directions, probe, set_open_fraction, world_directions
 from flexbench.estimation.truth import estimate_error
 from flexbench.geometry import transform_points
 from flexbench.objects.splits import datasets_dir, load_split_objects
@@ -28,34 +28,41 @@ def objects():
 
 @pytest.fixture(scope="module", params=BACKENDS)
 def probed(request, objects):
-    """A probed scene: (backend name, objects, base poses, handle points, joint q before, trajectories)."""
+    """Probed scenes, 40 % and 90 % open: {open: (base poses, joint q before, start points, opening directions,
+    trajectories)}. At 90 % the forward push soon meets the upper limit and the backward push moves farther."""
     rng = np.random.default_rng(7)
     n = len(objects)
     poses = np.c_[3.0 * np.arange(n), np.zeros(n), np.zeros(n), rng.uniform(-np.pi, np.pi, n)]
     handles = np.array([o.handle_points[rng.integers(len(o.handle_points))] for o in objects])
-    with make_backend(request.param) as backend:
-        backend.build(objects, poses)
-        set_open_fraction(backend, OPEN)
-        q_start = backend.joint_positions().copy()
-        start = transform_points(backend.link_poses(), handles)
-        trajectory = probe(backend, handles)
-    return request.param, objects, poses, q_start, start, trajectory
+    scenes = {}
+    for fraction in (OPEN, 0.9):
+        with make_backend(request.param) as backend:
+            backend.build(objects, poses)
+            set_open_fraction(backend, fraction)
+            q_start = backend.joint_positions().copy()
+            start = transform_points(backend.link_poses(), handles)
+            opening = world_directions(backend, ("forward",))[0]
+            scenes[fraction] = (poses, q_start, start, opening, probe(backend, handles))
+    return request.param, objects, scenes
 
 
-def test_every_test_object_gets_its_joint_type_and_axis(probed):
-    name, objects, poses, _, _, trajectory = probed
-    for obj, pose, traj in zip(objects, poses, trajectory):
-        est = estimate_joint(traj)
+@pytest.mark.parametrize("fraction", [OPEN, 0.9])
+def test_every_test_object_gets_its_joint_type_and_axis(probed, fraction):
+    name, objects, scenes = probed
+    poses, _, _, opening, trajectory = scenes[fraction]
+    for obj, pose, traj, forward in zip(objects, poses, trajectory, opening):
+        est = estimate_joint(traj, positive_direction=forward)
         err = estimate_error(est, obj, pose, traj[0])
         assert err.type_correct, f"{name}: {obj.name} is {obj.joint_type}, estimated {est.joint_type}"
-        assert err.axis_error_deg <= 5.0, f"{name}: {obj.name} axis off by {err.axis_error_deg:.2f} deg"
+        assert err.axis_error_deg <= 5.0, f"{name}: {obj.name} axis off by {err.axis_error_deg:.2f} deg (signed)"
         if obj.joint_type == "revolute":
             assert err.origin_error_m < 0.005 and err.radius_error_m < 0.005, f"{name}: {obj.name} hinge {err}"
 
 
 def test_probe_trajectory_layout(probed):
     """Shape (N, 1 + 4 x 40, 3); the first row is the grasped point where the probe started; the part moved."""
-    name, objects, _, q_start, start, trajectory = probed
+    name, objects, scenes = probed
+    _, q_start, start, _, trajectory = scenes[OPEN]
     assert trajectory.shape == (len(objects), 1 + 4 * 40, 3)
     np.testing.assert_allclose(trajectory[:, 0], start, atol=1e-9)
     lo, hi = np.array([o.joint_range for o in objects]).T

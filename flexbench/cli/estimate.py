@@ -30,7 +30,7 @@ def estimate(
 
     from flexbench.backends import BackendError, make_backend
     from flexbench.estimation import EstimationError, estimate_joint
-    from flexbench.estimation.probe import ProbeConfig, probe, set_open_fraction
+    from flexbench.estimation.probe import ProbeConfig, probe, set_open_fraction, world_directions
     from flexbench.estimation.truth import estimate_error, world_axis
     from flexbench.objects.loader import load_object
 
@@ -52,6 +52,7 @@ def estimate(
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         set_open_fraction(sim, open_fraction)
+        opening = world_directions(sim, ("forward",))[0, 0]
         trajectory = probe(sim, handle[None], config)[0]
     true_axis, true_point = world_axis(obj, pose)
     report = {
@@ -59,7 +60,7 @@ def estimate(
         "true": {"joint_type": obj.joint_type, "axis": true_axis.tolist(), "point": true_point.tolist()},
     }
     try:
-        est = estimate_joint(trajectory)
+        est = estimate_joint(trajectory, positive_direction=opening)
     except EstimationError as exc:
         report["error"] = str(exc)
         _emit(report, as_json, Console(soft_wrap=True))

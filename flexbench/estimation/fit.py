@@ -91,8 +91,8 @@ class CircleFit:
 
 @dataclass(frozen=True)
 class JointEstimate:
-    """The estimated joint. `axis` is a unit vector signed so that the trajectory's first motion is positive along
-    it (prismatic) or about it by the right-hand rule (revolute). `origin` is the circle centre (a point on the
+    """The estimated joint. `axis` is a unit vector signed so that the joint's positive motion (see `estimate_joint`)
+    is along it (prismatic) or about it by the right-hand rule (revolute). `origin` is the circle centre (a point on the
     axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN
     for a prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
     (positive: revolute). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
@@ -112,8 +112,15 @@ class JointEstimate:
     circle: CircleFit
 
 
-def estimate_joint(points: np.ndarray, config: FitConfig | None = None) -> JointEstimate:
-    """Fit a line and a circle to a (T, 3) trajectory and return the maximum-likelihood (BIC) joint estimate."""
+def estimate_joint(
+    points: np.ndarray, config: FitConfig | None = None, positive_direction: np.ndarray | None = None
+) -> JointEstimate:
+    """Fit a line and a circle to a (T, 3) trajectory and return the maximum-likelihood (BIC) joint estimate.
+
+    The axis sign: with `positive_direction` (3,), a direction the point is known to move along when the joint moves
+    positively (the probe's first push, the handle's outward normal: pulling opens), the path's tangent at the start
+    points along it; otherwise, or when that direction is nearly across the path (|cos| < 0.1), the trajectory's
+    first clear motion is positive."""
     config = config or FitConfig()
     p = check_trajectory(points, config)
     line = fit_line(p, config)
@@ -123,17 +130,19 @@ def estimate_joint(points: np.ndarray, config: FitConfig | None = None) -> Joint
     bic_margin = 2.0 * llr - (6 - 4) * np.log(2 * n)
     if bic_margin > 0:
         inlier = circle.inlier_probability >= 0.5
-        axis = _first_motion_sign(_angles(p, circle.centre, circle.normal), inlier) * circle.normal
+        start = p[inlier][0] - circle.centre
+        tangent = _cross(circle.normal, start - (start @ circle.normal) * circle.normal)
+        sign = _sign(tangent, positive_direction, _angles(p, circle.centre, circle.normal), inlier)
         return JointEstimate(
-            "revolute", axis, circle.centre, circle.radius, llr, bic_margin, float(np.degrees(circle.normal_std_rad)),
-            circle.centre_std, circle.radius_std, circle.sigma, n, line, circle,
+            "revolute", sign * circle.normal, circle.centre, circle.radius, llr, bic_margin,
+            float(np.degrees(circle.normal_std_rad)), circle.centre_std, circle.radius_std, circle.sigma, n, line, circle,
         )
     u = line.direction
     along = (p - line.point) @ u
     inlier = line.inlier_probability >= 0.5
     origin = line.point + along[inlier][0] * u
     return JointEstimate(
-        "prismatic", _first_motion_sign(along, inlier) * u, origin, float("nan"), llr, bic_margin,
+        "prismatic", _sign(u, positive_direction, along, inlier) * u, origin, float("nan"), llr, bic_margin,
         float(np.degrees(line.direction_std_rad)), line.point_std, float("nan"), line.sigma, n, line, circle,
     )
 
@@ -563,6 +572,16 @@ def _angles(p: np.ndarray, centre: np.ndarray, normal: np.ndarray) -> np.ndarray
     e1, e2 = _perpendicular_basis(normal)
     v = p - centre
     return np.unwrap(np.arctan2(v @ e2, v @ e1))
+
+
+def _sign(tangent: np.ndarray, positive_direction: np.ndarray | None, coordinate: np.ndarray, inlier: np.ndarray) -> float:
+    """+1 or -1: the sign that makes `tangent` (the path's direction of increasing `coordinate` at the start) point
+    along `positive_direction`, or, without a usable one, that makes the first clear motion increase `coordinate`."""
+    if positive_direction is not None:
+        cos = tangent @ positive_direction / (np.linalg.norm(tangent) * np.linalg.norm(positive_direction) + 1e-300)
+        if abs(cos) >= 0.1:
+            return 1.0 if cos > 0 else -1.0
+    return _first_motion_sign(coordinate, inlier)
 
 
 def _first_motion_sign(coordinate: np.ndarray, inlier: np.ndarray) -> float:

@@ -8,7 +8,8 @@ aligned with it). The paper pushes forward, backward, left and right for 40 step
 partly open (the authors' code starts at 40 %, see `set_open_fraction`) moves under the backward push too; left
 and right mostly press against the joint and add little motion. Forces stay small so the part does not open far.
 
-The returned trajectory is the only thing the fitting sees (`flexbench.estimation.estimate_joint`), so a robot's
+The returned trajectory is the only thing the fitting sees (`flexbench.estimation.estimate_joint`, with the world
+direction of the first push as its `positive_direction` so the axis points the opening way), so a robot's
 end-effector trajectory can be fitted the same way.
 """
 
@@ -81,6 +82,12 @@ def handle_frame_directions(backend: Backend, names: tuple[str, ...]) -> np.ndar
     up = np.cross(forward, left)
     frame = {"forward": forward, "backward": -forward, "left": left, "right": -left, "up": up, "down": -up}
     return np.stack([frame[name] for name in names])
+
+
+def world_directions(backend: Backend, names: tuple[str, ...]) -> np.ndarray:
+    """The named handle-frame directions (K, N, 3) in the world at the current link poses. The first push's is the
+    `positive_direction` of `estimate_joint`: a pull along the handle's outward normal opens the part."""
+    return quat_rotate(backend.link_poses()[:, 3:7], handle_frame_directions(backend, names))
 
 
 def set_open_fraction(backend: Backend, fraction: float) -> None:
