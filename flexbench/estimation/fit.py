@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexbench.geometry import cross
 from flexbench.objects.model import FlexJointType, axis_angle_matrix
 
 MIN_POINTS = 4  # a circle passes through any 3 points, so a type comparison needs at least 4
@@ -131,7 +132,7 @@ def estimate_joint(
     if bic_margin > 0:
         inlier = circle.inlier_probability >= 0.5
         start = p[inlier][0] - circle.centre
-        tangent = _cross(circle.normal, start - (start @ circle.normal) * circle.normal)
+        tangent = cross(circle.normal, start - (start @ circle.normal) * circle.normal)
         sign = _sign(tangent, positive_direction, _angles(p, circle.centre, circle.normal), inlier)
         return JointEstimate(
             "revolute", sign * circle.normal, circle.centre, circle.radius, llr, bic_margin,
@@ -235,7 +236,7 @@ def fit_circle(points: np.ndarray, config: FitConfig | None = None, line: LineFi
     across[0, ROTATE_N], across[1, SHIFT_B], across[1, CURVATURE] = -1.0 / k, 1.0, -1.0 / k**2
     return CircleFit(
         centre=m + b / k,
-        normal=_cross(t, b),
+        normal=cross(t, b),
         radius=float(1.0 / abs(k)),
         sigma=best.sigma,
         outlier_fraction=best.outlier_fraction,
@@ -281,12 +282,12 @@ def _kasa_start(p: np.ndarray, w: np.ndarray, plane: np.ndarray):
         radius = np.sqrt(max(centre @ centre - coef[2], 0.0))
         d = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
         wk = w / (1.0 + (d / max(np.median(d[w >= np.median(w)]), 1e-12)) ** 2)
-    normal = _cross(plane[0], plane[1])
+    normal = cross(plane[0], plane[1])
     dist = np.linalg.norm(centre)
     if not (np.isfinite(radius) and 0.0 < radius < 1e6 and dist > 0.0):
         return c0, plane[0], plane[1], 0.0
     b = (centre / dist) @ plane
-    return c0 + b * (dist - radius), _cross(b, normal), b, 1.0 / radius
+    return c0 + b * (dist - radius), cross(b, normal), b, 1.0 / radius
 
 
 # ---- the path model: a circle through m, or a line (k = 0) --------------------------------------------------
@@ -303,7 +304,7 @@ for _j, _axis in enumerate(_ROTATION_AXIS.values()):
 _SHIFT_ROTATION = np.zeros((3, 6, 6))
 for _i, _si in _SHIFT_AXIS.items():
     for _j, _ri in _ROTATION_AXIS.items():
-        _SHIFT_ROTATION[:, _i, _j] = _SHIFT_ROTATION[:, _j, _i] = np.cross(np.eye(3)[_ri], np.eye(3)[_si])
+        _SHIFT_ROTATION[:, _i, _j] = _SHIFT_ROTATION[:, _j, _i] = cross(np.eye(3)[_ri], np.eye(3)[_si])
 
 
 def _path_residuals(state, p: np.ndarray) -> np.ndarray:
@@ -313,7 +314,7 @@ def _path_residuals(state, p: np.ndarray) -> np.ndarray:
     A = k (x^2 + y^2) - 2 y, S = sqrt(1 + k A): -y (the line) at k = 0, sign(k) (distance from the centre -
     radius) otherwise, without cancellation for small k."""
     m, t, b, k = state
-    c = (p - m) @ np.array([t, b, _cross(t, b)]).T
+    c = (p - m) @ np.array([t, b, cross(t, b)]).T
     a = k * (c[:, 0] ** 2 + c[:, 1] ** 2) - 2.0 * c[:, 1]
     r = np.empty((len(p), 2))
     r[:, 0] = a / (1.0 + np.sqrt(np.maximum(1.0 + k * a, 1e-24)))
@@ -364,7 +365,7 @@ class _PathDerivatives:
 def _path_derivatives(state, p: np.ndarray, held: tuple[int, ...]) -> _PathDerivatives:
     """Derivatives of `_path_residuals` in the local parameters (see `_PathDerivatives`); `held` ones are zero."""
     m, t, b, k = state
-    c = (p - m) @ np.array([t, b, _cross(t, b)]).T
+    c = (p - m) @ np.array([t, b, cross(t, b)]).T
     n = len(p)
     dc = np.zeros((n, 3, 6))
     for i, axis in _SHIFT_AXIS.items():
@@ -400,7 +401,7 @@ def _path_derivatives(state, p: np.ndarray, held: tuple[int, ...]) -> _PathDeriv
 def _retract(state, step):
     """Apply a local step: shift m along b, n; rotate the frame by the rotation vector w_n n + w_t t + w_b b; add dk."""
     m, t, b, k = state
-    n = _cross(t, b)
+    n = cross(t, b)
     omega = step[ROTATE_N] * n + step[ROTATE_T] * t + step[ROTATE_B] * b
     angle = np.linalg.norm(omega)
     rotation = axis_angle_matrix(omega / angle, angle) if angle > 0 else np.eye(3)
@@ -554,17 +555,12 @@ def _centred(p: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.sqrt(w)[:, None] * (p - (w @ p) / w.sum())
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross costs ~30 us of axis handling per call in these inner loops)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _perpendicular_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors completing u to a right-handed orthonormal basis (e1, e2, u)."""
     helper = np.eye(3)[np.argmin(np.abs(u))]
-    e1 = _cross(helper, u)
+    e1 = cross(helper, u)
     e1 /= np.linalg.norm(e1)
-    return e1, _cross(u, e1)
+    return e1, cross(u, e1)
 
 
 def _angles(p: np.ndarray, centre: np.ndarray, normal: np.ndarray) -> np.ndarray:

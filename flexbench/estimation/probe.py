@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexbench.backends.base import Backend
-from flexbench.geometry import quat_rotate, transform_points
+from flexbench.geometry import cross, quat_rotate, transform_points
 
 DIRECTION_NAMES = ("forward", "backward", "left", "right", "up", "down")
 
@@ -75,11 +75,11 @@ def handle_frame_directions(backend: Backend, names: tuple[str, ...]) -> np.ndar
     forward /= np.linalg.norm(forward, axis=1, keepdims=True)
     rotation_inverse = backend.link_poses()[:, 3:7] * np.array([1.0, -1.0, -1.0, -1.0])
     up = quat_rotate(rotation_inverse, np.tile([0.0, 0.0, 1.0], (len(forward), 1)))
-    vertical = np.linalg.norm(np.cross(up, forward), axis=1) < 1e-6
+    vertical = np.linalg.norm(cross(up, forward), axis=1) < 1e-6
     up[vertical] = np.eye(3)[np.argmin(np.abs(forward[vertical]), axis=1)]
-    left = np.cross(up, forward)
+    left = cross(up, forward)
     left /= np.linalg.norm(left, axis=1, keepdims=True)
-    up = np.cross(forward, left)
+    up = cross(forward, left)
     frame = {"forward": forward, "backward": -forward, "left": left, "right": -left, "up": up, "down": -up}
     return np.stack([frame[name] for name in names])
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexbench.estimation.fit import _path_derivatives
+from flexbench.geometry import cross
 from flexbench.objects.model import FlexJointType, axis_angle_matrix
 
 
@@ -40,7 +41,7 @@ def arc_trajectory(
 ) -> SyntheticTrajectory:
     """A point turning `angle_deg` about a random axis through a random centre at `radius`, plus noise and outliers."""
     axis = _random_unit(rng)
-    spoke = np.cross(axis, _random_unit(rng))
+    spoke = cross(axis, _random_unit(rng))
     spoke *= radius / np.linalg.norm(spoke)
     centre = rng.uniform(-1.0, 1.0, 3)
     angles = np.radians(angle_deg) * np.linspace(0.0, 1.0, num_points)
@@ -86,7 +87,7 @@ def axis_bound_deg(trajectory: SyntheticTrajectory, noise: float) -> float:
     c, r = trajectory.origin, trajectory.radius
     m = trajectory.clean[len(trajectory.clean) // 2]
     b = (c - m) / r
-    t = np.cross(b, trajectory.axis)
+    t = cross(b, trajectory.axis)
     jac = _path_derivatives((m, t, b, 1.0 / r), trajectory.clean, ()).jac
     cov = np.linalg.inv(np.einsum("tik,til->kl", jac, jac)) * noise**2
     return float(np.degrees(np.sqrt(cov[3, 3] + cov[4, 4])))
