@@ -5,7 +5,7 @@ The accuracy tests cover every cell of arc angle x radius x noise where the data
 `curvature_snr` (sum of squared arc-to-best-line distances over the noise variance) >= 50. Below that no
 estimator can reach 99 % (the line-vs-circle likelihood ratio is then a noncentral chi-square with a small
 non-centrality against a BIC threshold of 2 ln 2T); benchmarks/estimation.py prints the whole grid. With 160
-points that admits, at 2 mm noise, 10 deg arcs of 1 m radius and 30 deg arcs of 0.1 m.
+points that admits, at 2 mm noise, 10 deg arcs of 1 m radius and 45 deg arcs of 0.1 m (20 deg at 0.1 m is not).
 """
 
 from __future__ import annotations

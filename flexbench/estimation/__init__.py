@@ -11,6 +11,7 @@ from flexbench.estimation.fit import (
     fit_circle,
     fit_line,
 )
+from flexbench.estimation.probe import ProbeConfig, probe, set_open_fraction, world_directions
 
 __all__ = [
     "CircleFit",
@@ -18,8 +19,12 @@ __all__ = [
     "FitConfig",
     "JointEstimate",
     "LineFit",
+    "ProbeConfig",
     "check_trajectory",
     "estimate_joint",
     "fit_circle",
     "fit_line",
+    "probe",
+    "set_open_fraction",
+    "world_directions",
 ]
