@@ -6,11 +6,13 @@ Directions are named in a handle frame fixed to the target link: forward = the h
 right = -left, with up the world +z seen from the link at the start (for a vertical normal, the link axis least
 aligned with it). The paper pushes forward, backward, left and right for 40 steps each. A part that starts
 partly open (the authors' code starts at 40 %, see `set_open_fraction`) moves under the backward push too; left
-and right mostly press against the joint and add little motion. Forces stay small so the part does not open far.
+and right mostly press against the joint and add little motion. Forces stay small so the part does not open far:
+the default 0.2 N moved the bundled default objects' drawers 7 cm and their door handles 6-13 cm per 40-step push
+(PhysicsSpec defaults, 40 % open, measured on all three backends).
 
 The returned trajectory is the only thing the fitting sees (`flexbench.estimation.estimate_joint`, with the world
-direction of the first push as its `positive_direction` so the axis points the opening way), so a robot's
-end-effector trajectory can be fitted the same way.
+forward direction from `world_directions` as its `positive_direction` so the axis points the opening way), so a
+robot's end-effector trajectory can be fitted the same way.
 """
 
 from __future__ import annotations
