@@ -13,10 +13,10 @@ $(STAMP): pyproject.toml requirements.txt
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -n 2 --dist loadfile -q
+	OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadfile -q
 
 demo: $(STAMP)
-	.venv/bin/flexbench benchmark
+	OPENBLAS_NUM_THREADS=1 .venv/bin/flexbench benchmark
 
 clean:
 	rm -rf .venv runs
