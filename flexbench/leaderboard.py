@@ -189,34 +189,41 @@ def matrix_markdown(train: list[str], evals: list[str], matrix: list[list[float]
     return "\n".join(lines) + "\n"
 
 
+def _heatmap(ax, data, rows: list[str], cols: list[str]):
+    """Draw a success heat map (0..1) with each cell's value written in it; returns the image for a colorbar."""
+    import numpy as np
+
+    im = ax.imshow(data, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right")
+    ax.set_yticks(range(len(rows)), rows)
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            if not np.isnan(data[i, j]):
+                ax.text(j, i, f"{data[i, j]:.2f}", ha="center", va="center", color="w" if data[i, j] < 0.6 else "k")
+    return im
+
+
 def plot_matrix(train: list[str], evals: list[str], matrix: list[list[float]], path: Path, title: str) -> None:
-    """Save a heat map of a transfer matrix (rows: training backend, columns: evaluation backend)."""
+    """Save a heat map of a transfer matrix (rows: method and training backend, columns: evaluation backend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    data = np.array(matrix, dtype=float)
-    fig, ax = plt.subplots(figsize=(1.8 + 1.4 * len(evals), 1.4 + 1.0 * len(train)))
-    im = ax.imshow(data, vmin=0.0, vmax=1.0, cmap="viridis")
-    ax.set_xticks(range(len(evals)), evals)
-    ax.set_yticks(range(len(train)), train)
+    fig, ax = plt.subplots(figsize=(3.0 + 1.2 * len(evals), 1.2 + 0.45 * len(train)))
+    im = _heatmap(ax, np.array(matrix, dtype=float), train, evals)
     ax.set_xlabel("evaluated on")
     ax.set_ylabel("trained on")
-    for i in range(len(train)):
-        for j in range(len(evals)):
-            if not np.isnan(data[i, j]):
-                ax.text(j, i, f"{data[i, j]:.2f}", ha="center", va="center", color="w" if data[i, j] < 0.6 else "k")
     ax.set_title(title)
     fig.colorbar(im, ax=ax, label="success rate")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120, metadata={"Software": None})
+    fig.savefig(path, dpi=120, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
 
 
 def plot_leaderboard(rows: Sequence[LeaderboardRow], path: Path) -> None:
-    """Bar chart of success per category with 95 % intervals, one bar per (method, train -> eval)."""
+    """One heat map per object category: success (mean over seeds) of each method and training backend (rows) on
+    each evaluation backend (columns)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -224,28 +231,19 @@ def plot_leaderboard(rows: Sequence[LeaderboardRow], path: Path) -> None:
     import numpy as np
 
     cats = sorted({r.object_category for r in rows})
-    series = sorted({(r.method, r.train_backend, r.eval_backend, r.robot) for r in rows})
-    width = 0.8 / max(1, len(series))
-    fig, ax = plt.subplots(figsize=(2.0 + 1.6 * len(cats), 4.0))
-    for k, s in enumerate(series):
-        means, errs = [], [[], []]
-        for c in cats:
-            match = [r for r in rows if (r.method, r.train_backend, r.eval_backend, r.robot) == s and r.object_category == c]
-            m = match[0].success_mean if match else float("nan")
-            lo = match[0].success_ci95_lo if match else float("nan")
-            hi = match[0].success_ci95_hi if match else float("nan")
-            means.append(m)
-            errs[0].append(0.0 if math.isnan(lo) else m - lo)
-            errs[1].append(0.0 if math.isnan(hi) else hi - m)
-        x = np.arange(len(cats)) + (k - (len(series) - 1) / 2) * width
-        label = f"{s[0]}: {s[1]}→{s[2]}" + ("" if s[3] in ("none", "") else f" ({s[3]})")
-        ax.bar(x, means, width, yerr=errs, capsize=2, label=label)
-    ax.set_xticks(range(len(cats)), cats)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate")
-    ax.legend(fontsize=6, ncol=2, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120, metadata={"Software": None})
+    series = sorted({(r.method, r.train_backend, r.robot) for r in rows})
+    labels = [f"{m}: {t}" + ("" if robot in ("none", "") else f" ({robot})") for m, t, robot in series]
+    evals = sorted({r.eval_backend for r in rows})
+    cell = {(r.method, r.train_backend, r.robot, r.object_category, r.eval_backend): r.success_mean for r in rows}
+    fig, axes = plt.subplots(1, len(cats), figsize=(1.5 + 2.6 * len(cats), 1.2 + 0.4 * len(series)), squeeze=False,
+                             sharey=True)
+    for ax, cat in zip(axes[0], cats):
+        data = np.array([[cell.get((*s, cat, e), np.nan) for e in evals] for s in series], dtype=float)
+        im = _heatmap(ax, data, labels, evals)
+        ax.set_title(cat)
+        ax.set_xlabel("evaluated on")
+    fig.colorbar(im, ax=list(axes[0]), label="success rate (mean over seeds)")
+    fig.savefig(path, dpi=120, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
 
 
