@@ -1,8 +1,9 @@
 """Leaderboards: aggregate tidy `results_raw.csv` rows over seeds into `leaderboard.csv`, Markdown and a PNG.
 
 One raw row is one run x condition (DESIGN.md section 7). A leaderboard row is one (method, train backend, eval
-backend, robot, category, split) group: the per-seed success rate of the category (the mean over its objects,
-weighted by episodes) is averaged over seeds, with the sample std and a Student-t 95 % interval. Output is
+backend, robot, category, split) group: the success rate of the category in each independent seed (a training run
+of a trained method, over all its evaluation seeds and objects; an evaluation seed of an untrained baseline;
+episode-weighted) is averaged over seeds, with the sample std and a Student-t 95 % interval. Output is
 deterministic (sorted rows, fixed number formatting) so a leaderboard regenerates byte for byte from its raw rows.
 """
 
@@ -74,6 +75,12 @@ def read_raw(paths: Sequence[Path]) -> list[dict[str, str]]:
     return rows
 
 
+def independent_unit(row: dict[str, str]) -> str:
+    """What one seed of the leaderboard is: a training run (its run_id) for a trained method, whose evaluation
+    seeds and objects are averaged inside it; the evaluation seed for an untrained baseline (train backend none)."""
+    return row["run_id"] if row["train_backend"] != "none" else f"seed {row['seed']}"
+
+
 def t_quantile_975(dof: int) -> float:
     """Two-sided 95 % Student-t critical value for `dof` degrees of freedom."""
     from scipy.stats import t
@@ -103,7 +110,7 @@ def aggregate(rows: Sequence[dict[str, str]]) -> list[LeaderboardRow]:
         g = groups[key]
         per_seed: dict[str, list[tuple[float, float]]] = defaultdict(list)
         for r in g:
-            per_seed[r["seed"]].append((float(r["success_rate"]), float(r["n_episodes"])))
+            per_seed[independent_unit(r)].append((float(r["success_rate"]), float(r["n_episodes"])))
         seed_success = []
         for pairs in per_seed.values():
             n = sum(w for _, w in pairs)

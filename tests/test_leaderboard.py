@@ -95,3 +95,16 @@ def test_matrix_averages_categories_and_leaves_out_untrained_baselines(tmp_path)
     assert matrix[1][0] == pytest.approx(0.2) and math.isnan(matrix[1][1])
     md = matrix_markdown(train, evals, matrix)
     assert "| flex: mujoco |  | 0.750 |" in md and "| flex: pybullet | 0.200 |  |" in md
+
+
+def test_a_seed_of_a_trained_method_is_its_training_run(tmp_path):
+    # Two training runs, each evaluated with two evaluation seeds: two independent seeds, not two eval seeds.
+    rows = []
+    for run, successes in (("run-a", (1.0, 0.8)), ("run-b", (0.2, 0.4))):
+        for eval_seed, success in enumerate(successes):
+            rows.append({**row(eval_seed, "o", success), "run_id": run})
+    rows += [row(s, "o", 1.0, method="analytic", train="none") | {"run_id": "analytic"} for s in range(4)]
+    lb = {r.method: r for r in aggregate(read_raw([write_raw(tmp_path / "results_raw.csv", rows)]))}
+    assert lb["flex"].n_seeds == 2 and lb["flex"].success_mean == pytest.approx(0.6)
+    assert lb["flex"].success_std == pytest.approx(math.sqrt(2 * 0.3**2))
+    assert lb["analytic"].n_seeds == 4 and lb["analytic"].n_episodes_total == 80
