@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import math
-from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-
-class BackendChoice(str, Enum):
-    mujoco = "mujoco"
-    sapien = "sapien"
-    pybullet = "pybullet"
+from flexbench.cli import require_backend
 
 
 def parse_angle(text: str) -> float:
@@ -32,7 +27,7 @@ def parse_angle(text: str) -> float:
 
 def evaluate(
     policy: Annotated[str, typer.Option("--policy", help="A training run folder, or 'analytic' (the planner on the true joint).")],
-    backend: Annotated[BackendChoice, typer.Option("--backend", help="Simulator to evaluate in.")] = BackendChoice.mujoco,
+    backend: Annotated[str, typer.Option("--backend", help="Simulator to evaluate in (a registered backend: mujoco, sapien, pybullet, or a plugin).")] = "mujoco",
     split: Annotated[str, typer.Option("--split", help="Split of --manifest to evaluate on.")] = "test",
     manifest: Annotated[str, typer.Option("--manifest", help="Split manifest: a bundled name or a YAML file.")] = "default",
     trials: Annotated[int, typer.Option("--trials", min=1, help="Episodes per object per seed.")] = 20,
@@ -62,6 +57,7 @@ def evaluate(
 
     torch.set_num_threads(1)  # tiny batches: more threads only contend with the simulator
     console = Console(stderr=True)
+    require_backend(backend)
     angle = parse_angle(yaw_range)
     try:
         pol = load_policy(policy)
@@ -71,25 +67,25 @@ def evaluate(
     except (PolicyError, RunError, SplitError, ObjectError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    config = EvalConfig(backend=backend.value, trials=trials, seeds=seeds, yaw_range=angle)
+    config = EvalConfig(backend=backend, trials=trials, seeds=seeds, yaw_range=angle)
     total = sum(trials * seeds for o in objects if pol.joint in (None, o.joint_type))
     if total == 0:
         typer.echo(f"error: split {split!r} has no {pol.joint} objects for this policy", err=True)
         raise typer.Exit(2)
     try:
         with Progress(console=console, transient=True) as progress:
-            task = progress.add_task(f"eval on {backend.value}", total=total)
+            task = progress.add_task(f"eval on {backend}", total=total)
             run = evaluate_policy(pol, objects, config, progress=lambda n: progress.advance(task, n),
                                   categories=[e.category for e in entries])
     except BackendError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     method = policy_method(card)
-    rows = result_rows(run, card, method, backend.value, split, hardware(), flexbench.__version__, git_commit())
+    rows = result_rows(run, card, method, backend, split, hardware(), flexbench.__version__, git_commit())
     path = write_results(out / RESULTS_FILE, rows)
 
     for by in ("object", "category"):
-        table = Table(title=f"{method} on {backend.value}, split {split}: success per {by} ({seeds} seeds x {trials} trials, yaw +-{angle:.2f})")
+        table = Table(title=f"{method} on {backend}, split {split}: success per {by} ({seeds} seeds x {trials} trials, yaw +-{angle:.2f})")
         for col in (by, "joint", "success mean", "std", "episodes"):
             table.add_column(col, justify="left" if col in (by, "joint") else "right")
         for name, joint, mean, std, n in run.table(by):

@@ -8,11 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-
-class BackendChoice(str, Enum):
-    mujoco = "mujoco"
-    sapien = "sapien"
-    pybullet = "pybullet"
+from flexbench.cli import require_backend
 
 
 class JointChoice(str, Enum):
@@ -37,7 +33,7 @@ class RewardChoice(str, Enum):
 
 def train(
     out: Annotated[Path, typer.Option("--out", help="Run folder (run card, policy.pt, checkpoint.pt, learning curve).")],
-    backend: Annotated[BackendChoice, typer.Option("--backend", help="Simulator of the training env.")] = BackendChoice.mujoco,
+    backend: Annotated[str, typer.Option("--backend", help="Simulator of the training env (a registered backend: mujoco, sapien, pybullet, or a plugin).")] = "mujoco",
     joint: Annotated[JointChoice, typer.Option("--joint", help="Joint type to learn (revolute runs the yaw curriculum).")] = JointChoice.prismatic,
     algo: Annotated[AlgoChoice, typer.Option("--algo", help="td3 (the paper's) or ppo (rsl-rl-lib).")] = AlgoChoice.td3,
     envs: Annotated[int, typer.Option("--envs", min=1, help="Parallel env slots.")] = 24,
@@ -72,8 +68,9 @@ def train(
     from flexbench.objects.splits import SplitError
 
     console = Console(stderr=True)
+    require_backend(backend)
     config = TrainConfig(
-        backend=backend.value, algo=algo.value, objects=objects, seed=seed, max_steps=max_steps, max_time_s=max_time,
+        backend=backend, algo=algo.value, objects=objects, seed=seed, max_steps=max_steps, max_time_s=max_time,
         checkpoint_every_s=checkpoint_every, checkpoint_every_steps=checkpoint_every_steps, threads=threads,
         env=EnvConfig(joint=joint.value, num_envs=envs, frame=frame.value, reward=reward.value, gravity=gravity),
         td3=TD3Config(updates_per_step=updates_per_step),
@@ -85,7 +82,7 @@ def train(
                    "  stage {task.fields[stage]}"),
         TimeElapsedColumn(), console=console,
     )
-    task = progress.add_task(f"{algo.value} {joint.value[:3]}/{backend.value}", total=max_steps, rate=0.0, chi=float("nan"),
+    task = progress.add_task(f"{algo.value} {joint.value[:3]}/{backend}", total=max_steps, rate=0.0, chi=float("nan"),
                              success=float("nan"), stage="-")
 
     def show(row: dict[str, float]) -> None:
