@@ -29,7 +29,7 @@ from flexbench.backends import BackendError, make_backend
 from flexbench.estimation import EstimationError, estimate_joint
 from flexbench.estimation.probe import probe, set_open_fraction, world_directions
 from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
-from flexbench.estimation.truth import estimate_error
+from flexbench.estimation.truth import angle_deg, estimate_error
 from flexbench.objects.splits import SplitError, load_split_objects
 
 ANGLES_DEG = (5, 10, 20, 45, 90)
@@ -37,10 +37,6 @@ RADII = (0.1, 0.3, 1.0)
 NOISES = (0.0, 0.5e-3, 1e-3, 2e-3)
 OPEN = 0.4
 SPACING_M = 3.0
-
-
-def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
 
 
 def synthetic_grid(trials: int, seed: int, progress: Progress) -> tuple[dict, float]:

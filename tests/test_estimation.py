@@ -15,6 +15,7 @@ import pytest
 
 from flexbench.estimation import EstimationError, FitConfig, estimate_joint, fit_circle
 from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
+from flexbench.estimation.truth import angle_deg
 from flexbench.objects.model import axis_angle_matrix
 
 ANGLES_DEG = (10, 20, 45, 90)
@@ -22,10 +23,6 @@ RADII = (0.1, 0.3, 1.0)
 NOISES = (0.0, 0.5e-3, 1e-3, 2e-3)
 TRIALS = 8
 MIN_SNR = 50.0
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
 
 
 def _identifiable_cells():
@@ -78,7 +75,7 @@ def test_axis_error_at_1mm_noise_where_the_bound_allows(grid_results):
     errors = []
     for (_, _, noise), traj, est in grid_results:
         if noise == 1e-3 and est.joint_type == traj.joint_type and axis_bound_deg(traj, noise) <= 0.6:
-            errors.append(_angle_deg(est.axis, traj.axis))
+            errors.append(angle_deg(est.axis, traj.axis))
     assert len(errors) >= 60
     assert np.mean(np.array(errors) <= 2.0) >= 0.99, f"axis errors above 2 deg: {sorted(errors)[-5:]}"
 
@@ -86,7 +83,7 @@ def test_axis_error_at_1mm_noise_where_the_bound_allows(grid_results):
 def test_reported_axis_std_is_calibrated(grid_results):
     """err / axis_std of a 2-D angular error is Rayleigh with scale 1/sqrt(2): median 0.83, 99th percentile 2.15."""
     ratios = [
-        _angle_deg(est.axis, traj.axis) / est.axis_std_deg
+        angle_deg(est.axis, traj.axis) / est.axis_std_deg
         for (_, _, noise), traj, est in grid_results
         if noise > 0 and est.joint_type == traj.joint_type
     ]
@@ -107,11 +104,11 @@ def test_noise_free_estimates_are_exact():
     arc = arc_trajectory(rng, 30, 0.4, 0.0)
     est = estimate_joint(arc.points)
     assert est.joint_type == "revolute"
-    assert _angle_deg(est.axis, arc.axis) < 1e-3
+    assert angle_deg(est.axis, arc.axis) < 1e-3
     assert np.linalg.norm(est.origin - arc.origin) < 1e-5 and abs(est.radius - 0.4) < 1e-5
     line = line_trajectory(rng, 0.1, 0.0)
     est = estimate_joint(line.points)
-    assert est.joint_type == "prismatic" and _angle_deg(est.axis, line.axis) < 1e-3
+    assert est.joint_type == "prismatic" and angle_deg(est.axis, line.axis) < 1e-3
     assert np.linalg.norm(est.origin - line.origin) < 1e-5  # start point (no outlier among the first points)
 
 
@@ -119,7 +116,7 @@ def test_many_far_outliers_do_not_break_the_fit():
     rng = np.random.default_rng(4)
     arc = arc_trajectory(rng, 45, 0.3, 1e-3, num_outliers=15, outlier_range=(0.05, 0.5))
     est = estimate_joint(arc.points)
-    assert est.joint_type == "revolute" and _angle_deg(est.axis, arc.axis) < 2.0
+    assert est.joint_type == "revolute" and angle_deg(est.axis, arc.axis) < 2.0
     assert abs(est.radius - 0.3) < 0.01
     assert (est.circle.inlier_probability < 0.5).sum() >= 15
 
@@ -129,11 +126,11 @@ def test_first_motion_sets_the_sign():
     direction = np.array([0.6, 0.8, 0.0])
     s = np.r_[np.linspace(0.0, 0.03, 40), np.linspace(0.03, -0.03, 80)]
     est = estimate_joint(np.outer(s, direction) + np.array([1.0, 2.0, 0.5]))
-    assert est.joint_type == "prismatic" and _angle_deg(est.axis, direction) < 1e-3
+    assert est.joint_type == "prismatic" and angle_deg(est.axis, direction) < 1e-3
     axis, spoke = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.0])
     angles = np.r_[np.linspace(0.0, -0.2, 40), np.linspace(-0.2, 0.3, 80)]
     est = estimate_joint(np.stack([axis_angle_matrix(axis, a) @ spoke for a in angles]))
-    assert est.joint_type == "revolute" and _angle_deg(est.axis, -axis) < 1e-3  # first turned clockwise about +z
+    assert est.joint_type == "revolute" and angle_deg(est.axis, -axis) < 1e-3  # first turned clockwise about +z
 
 
 def test_positive_direction_sets_the_sign():
@@ -141,13 +138,13 @@ def test_positive_direction_sets_the_sign():
     forward (a part pulled against its limit), then 5 cm back: its first clear motion is the backward leg."""
     direction = np.array([0.6, 0.8, 0.0])
     line = np.outer(np.r_[np.linspace(0.0, 0.01, 20), np.linspace(0.01, -0.05, 100)], direction)
-    assert _angle_deg(estimate_joint(line).axis, -direction) < 1e-3
-    assert _angle_deg(estimate_joint(line, positive_direction=direction + [0, 0, 0.3]).axis, direction) < 1e-3
-    assert _angle_deg(estimate_joint(line, positive_direction=np.array([-0.8, 0.6, 0.0])).axis, -direction) < 1e-3
+    assert angle_deg(estimate_joint(line).axis, -direction) < 1e-3
+    assert angle_deg(estimate_joint(line, positive_direction=direction + [0, 0, 0.3]).axis, direction) < 1e-3
+    assert angle_deg(estimate_joint(line, positive_direction=np.array([-0.8, 0.6, 0.0])).axis, -direction) < 1e-3
     axis, spoke = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.0])
     arc = np.stack([axis_angle_matrix(axis, a) @ spoke for a in np.linspace(0.0, 0.3, 60)])
     pull = np.array([0.0, -1.0, 0.2])  # at the start (0.3, 0, 0) this turns the point clockwise about +z
-    assert _angle_deg(estimate_joint(arc, positive_direction=pull).axis, -axis) < 1e-3
+    assert angle_deg(estimate_joint(arc, positive_direction=pull).axis, -axis) < 1e-3
 
 
 def test_likelihood_bookkeeping_and_bic_choice():

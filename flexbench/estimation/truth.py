@@ -23,6 +23,11 @@ class EstimateError:
     radius_error_m: float
 
 
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle in degrees between unit vectors a and b (signed axes: a reversed axis is 180 degrees off)."""
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
 def world_axis(obj: ArticulatedObject, base_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The target joint's unit axis and a point on it in the world, for an instance welded at (x, y, z, yaw)."""
     axis, point = obj.axis_in_base()
@@ -36,7 +41,7 @@ def estimate_error(
 ) -> EstimateError:
     """Compare an estimate with the instance's true joint; `start_point` is the probed point's first position."""
     axis, point = world_axis(obj, base_pose)
-    angle = float(np.degrees(np.arccos(np.clip(estimate.axis @ axis, -1.0, 1.0))))
+    angle = angle_deg(estimate.axis, axis)
     both_revolute = estimate.joint_type == "revolute" == obj.joint_type
     origin_error = radius_error = float("nan")
     if both_revolute:
