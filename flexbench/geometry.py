@@ -47,6 +47,28 @@ def transform_points(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     return poses[..., :3] + quat_rotate(poses[..., 3:7], points)
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) of vectors v (..., 3): skew(v) @ p == cross(v, p)."""
+    v = np.asarray(v, dtype=np.float64)
+    s = np.zeros(v.shape + (3,))
+    s[..., 0, 1], s[..., 0, 2], s[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    s[..., 1, 0], s[..., 2, 0], s[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return s
+
+
+def yaw_quat(yaw: np.ndarray | float) -> np.ndarray:
+    """Quaternions (..., 4) in w, x, y, z order of rotations by `yaw` rad about the world z axis."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    zero = np.zeros_like(yaw)
+    return np.stack([np.cos(yaw / 2.0), zero, zero, np.sin(yaw / 2.0)], axis=-1)
+
+
+def rotate_yaw(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v (N, 3) rotated by `yaw` (N,) about world z (the base-pose convention of flexbench scenes)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+
+
 def yaw_matrix(yaw: float) -> np.ndarray:
     """Rotation (3, 3) by `yaw` rad about the world z axis (the base-pose convention of flexbench scenes)."""
     c, s = np.cos(yaw), np.sin(yaw)

@@ -16,7 +16,7 @@ from _samples import OVEN_7179
 from flexbench.objects.model import ArticulatedObject, Joint, Link, MeshPart, PhysicsSpec, axis_angle_matrix
 
 from flexbench_sapien import SapienBackend, bare_step_rate
-from flexbench_sapien.scene import ROBOT_BIT, effective_inertia, physx, sapien
+from flexbench_sapien.scene import ROBOT_BIT, physx, sapien
 
 
 def box_part(lo, hi, name: str) -> MeshPart:
@@ -93,7 +93,7 @@ def test_registered_and_versioned():
 def test_constant_force_matches_analytic_solution(joint_type, physics):
     obj = make_object(joint_type, physics, tilt=0.4)
     model = obj.sim_model()
-    inertia, damping = effective_inertia(model), model.damping
+    inertia, damping = model.effective_inertia, model.damping
     lo, hi = obj.joint_range
     steps, dt = 200, SimConfig().control_dt
     # a force that opens the joint to about 70 % of its range in 200 steps
@@ -123,7 +123,7 @@ def test_real_and_generated_objects_match_analytic_solution(source, tmp_path):
     else:
         obj = load_object(generate_object(source, seed=0, index=1, out=tmp_path))
     model = obj.sim_model()
-    inertia, damping = effective_inertia(model), model.damping
+    inertia, damping = model.effective_inertia, model.damping
     lo, hi = obj.joint_range
     steps, dt = 200, SimConfig().control_dt
     tau = 0.7 * (hi - lo) * damping / (steps * dt - inertia / damping)
@@ -142,7 +142,7 @@ def test_effective_inertia_of_the_door_uses_the_parallel_axis():
     model = make_object("revolute", PhysicsSpec(movable_link_mass=2.0)).sim_model()
     size = np.array([0.02, 0.4, 0.4])
     expected = 2.0 / 12.0 * (size[0] ** 2 + size[1] ** 2) + 2.0 * (0.01**2 + 0.2**2)
-    assert effective_inertia(model) == pytest.approx(expected)
+    assert model.effective_inertia == pytest.approx(expected)
 
 
 @pytest.mark.parametrize("joint_type", ["prismatic", "revolute"])

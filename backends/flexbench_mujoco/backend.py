@@ -13,17 +13,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from flexbench.backends.base import Backend, BackendError, SimConfig
+from flexbench.backends.base import Backend, BackendError, SimConfig, point_velocity_map
+from flexbench.geometry import skew, yaw_quat
 from flexbench.objects.model import ArticulatedObject
-from flexbench_mujoco.scene import SceneIndex, build_model, yaw_quat
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices of the rows of `v` (N, 3): skew(v)[i] @ p == cross(v[i], p)."""
-    s = np.zeros((len(v), 3, 3))
-    s[:, 0, 1], s[:, 0, 2], s[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    s[:, 1, 0], s[:, 2, 0], s[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return s
+from flexbench_mujoco.scene import SceneIndex, build_model
 
 
 class MujocoBackend(Backend):
@@ -62,11 +55,11 @@ class MujocoBackend(Backend):
         mujoco.mj_kinematics(self.model, self.data)
         axis = self.data.xaxis[self.index.joint]
         anchor = self.data.xanchor[self.index.joint]
-        rev = self._revolute[:, None]
-        # tau = F . (J @ [p, 1]) with J = [0 | a] (prismatic) or [skew(a) | -a x o] (revolute): J [p, 1] = dp/dq.
+        # tau = F . (J @ [p, 1]) with J = [skew(w) | b]: J [p, 1] = w x p + b = dp/dq.
+        w, b = point_velocity_map(axis, anchor, self._revolute)
         self._jac = np.zeros((self.num_instances, 3, 4))
-        self._jac[:, :, :3] = skew(np.where(rev, axis, 0.0))
-        self._jac[:, :, 3] = np.where(rev, -np.cross(axis, anchor), axis)
+        self._jac[:, :, :3] = skew(w)
+        self._jac[:, :, 3] = b
         self._read()
 
     def _read(self) -> None:

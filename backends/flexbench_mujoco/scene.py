@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from flexbench.backends.base import BackendError, SimConfig
+from flexbench.geometry import yaw_quat
 from flexbench.objects.model import ArticulatedObject, SimModel
 
 OBJECT_CONAFFINITY = 2  # bit 1: "articulated object"; bit 0 is left free for a robot
@@ -59,25 +60,9 @@ class SceneIndex:
         return slice(int(idx[0]), int(idx[-1]) + 1, step)
 
 
-def yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    """Quaternions (w, x, y, z) of rotations by `yaw` about world z; shape (..., 4)."""
-    yaw = np.asarray(yaw, dtype=np.float64)
-    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=-1)
-
-
-def effective_inertia(sm: SimModel) -> float:
-    """Inertia of the moving body along/about its joint axis (kg or kg m^2); the axis passes through the body
-    origin, inertia is diagonal about the COM in the body frame."""
-    mass, com, inertia = sm.moving_inertial.mass, sm.moving_inertial.com, sm.moving_inertial.inertia
-    if sm.joint_type == "prismatic":
-        return float(mass)
-    a = sm.axis
-    return float(a @ (inertia * a) + mass * np.sum(np.cross(com, a) ** 2))
-
-
 def limit_solref(sm: SimModel, timestep: float) -> tuple[float, float]:
     """MuJoCo (timeconst, dampratio) of the joint limit from PhysicsSpec's limit stiffness and damping."""
-    m, k, b = effective_inertia(sm), sm.limit_stiffness, sm.limit_damping
+    m, k, b = sm.effective_inertia, sm.limit_stiffness, sm.limit_damping
     if k <= 0 or b <= 0:
         raise BackendError(f"limit_stiffness and limit_damping must be > 0, got {k} and {b}")
     timeconst = max(2.0 * m / b, 2.0 * timestep)
@@ -102,16 +87,6 @@ def _add_geoms(body: mujoco.MjsBody, meshes: list[str], friction: float) -> None
             conaffinity=OBJECT_CONAFFINITY,
             friction=[friction, 0.005, 0.0001],
         )
-
-
-def _box_inertia(mass: float, hulls: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """COM and diagonal inertia of a solid box of `mass` over the hulls' bounding box (for the static body)."""
-    if not hulls:
-        return np.zeros(3), np.full(3, mass * 1e-4)
-    v = np.concatenate(hulls)
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    s = np.maximum(hi - lo, 1e-3)
-    return (lo + hi) / 2, mass / 12.0 * np.array([s[1] ** 2 + s[2] ** 2, s[0] ** 2 + s[2] ** 2, s[0] ** 2 + s[1] ** 2])
 
 
 def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: SimConfig) -> tuple[mujoco.MjModel, SceneIndex]:
@@ -142,9 +117,9 @@ def build_model(objects: list[ArticulatedObject], poses: np.ndarray, config: Sim
         per_instance.append(sm)
 
         static = spec.worldbody.add_body(name=f"static_{i}", pos=pose[:3].tolist(), quat=yaw_quat(pose[3]).tolist())
-        com, inertia = _box_inertia(sm.static_mass, sm.static_hulls)
+        si = sm.static_inertial
         static.explicitinertial = True
-        static.mass, static.ipos, static.inertia = sm.static_mass, com.tolist(), inertia.tolist()
+        static.mass, static.ipos, static.inertia = si.mass, si.com.tolist(), si.inertia.tolist()
         _add_geoms(static, static_meshes, sm.contact_friction)
 
         frame = sm.joint_frame

@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from flexbench.backends.base import Backend, BackendError, SimConfig
+from flexbench.backends.base import Backend, BackendError, SimConfig, point_velocity_map
 from flexbench.geometry import quat_rotate, transform_points
 from flexbench.objects.model import ArticulatedObject, SimModel
 from flexbench_pybullet.limits import JointLimit
@@ -139,10 +139,7 @@ class PybulletBackend(Backend):
         """dp/dq = a x p + b of a world point p on each target link: a = 0, b = the world axis (prismatic) or a =
         the world axis, b = -a x o about the axis through the link origin o (revolute). Constant for a welded base,
         so recomputed only when a base pose changes."""
-        axis = quat_rotate(self._pose[:, 3:], self._axis)
-        rev = self._revolute[:, None]
-        linear = np.where(rev, axis, 0.0)
-        offset = np.where(rev, -np.cross(axis, self._pose[:, :3]), axis)
+        linear, offset = point_velocity_map(quat_rotate(self._pose[:, 3:], self._axis), self._pose[:, :3], self._revolute)
         self._dp_dq = np.hstack([linear, offset]).tolist()
 
     def _refresh(self, ids: list[int] | None = None) -> None:

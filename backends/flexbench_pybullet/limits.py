@@ -47,10 +47,7 @@ class JointLimit:
             return None
         a, com, mass = m.axis, m.moving_inertial.com, m.moving_inertial.mass
         radial = float(np.linalg.norm(com - (com @ a) * a))  # the joint axis passes through the link origin
-        if m.joint_type == "prismatic":
-            inertia, lever = float(mass), 1.0
-        else:
-            inertia, lever = float(a @ (m.moving_inertial.inertia * a) + mass * radial**2), radial
+        inertia, lever = m.effective_inertia, (1.0 if m.joint_type == "prismatic" else radial)
         # Semi-implicit Euler over K substeps moves a * T^2 (K + 1) / (2 K) under constant acceleration a.
         reach_per_torque = duration**2 * (1.0 + 1.0 / substeps) / (2.0 * inertia)
         return cls(

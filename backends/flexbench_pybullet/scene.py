@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from flexbench.backends.base import BackendError
+from flexbench.geometry import yaw_quat
 from flexbench.objects.model import SimModel
 from flexbench_pybullet.quiet import pybullet
 
@@ -41,7 +42,8 @@ TARGET_LINK = 0  # every instance body has exactly one link, on the target joint
 
 def yaw_quat_xyzw(yaw: float) -> list[float]:
     """PyBullet (x, y, z, w) quaternion of a rotation by `yaw` about the world z axis."""
-    return [0.0, 0.0, float(np.sin(yaw / 2.0)), float(np.cos(yaw / 2.0))]
+    w, x, y, z = yaw_quat(yaw).tolist()
+    return [x, y, z, w]
 
 
 class ShapeCache:

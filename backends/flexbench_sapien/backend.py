@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexbench.backends.base import Backend, BackendError
-from flexbench.geometry import yaw_matrix
+from flexbench.backends.base import Backend, BackendError, point_velocity_map
+from flexbench.geometry import rotate_yaw, skew
 from flexbench.objects.model import ArticulatedObject, SimModel
 
-from flexbench_sapien.scene import Instance, build_instance, effective_inertia, make_scene, sapien
+from flexbench_sapien.scene import Instance, build_instance, make_scene, sapien
 
 
 class SapienBackend(Backend):
@@ -77,7 +77,7 @@ class SapienBackend(Backend):
         friction = np.array([m.joint_friction for m in per_instance])
         self._friction_ids = np.flatnonzero(friction > 0.0)
         self._friction = friction[self._friction_ids]
-        self._friction_inertia = np.array([effective_inertia(per_instance[i]) for i in self._friction_ids])
+        self._friction_inertia = np.array([per_instance[i].effective_inertia for i in self._friction_ids])
         self._friction_tau = np.zeros(len(self._friction_ids))
         self._friction_qd = np.zeros(len(self._friction_ids))
         self._friction_gravity = np.zeros(len(self._friction_ids))
@@ -90,16 +90,11 @@ class SapienBackend(Backend):
                 raise BackendError(f"sapien {sapien.__version__}: scene.pack_poses() no longer matches entity poses")
 
     def _update_jacobians(self, ids: np.ndarray, poses: np.ndarray) -> None:
-        for i, pose in zip(ids, poses):
-            R = yaw_matrix(pose[3])
-            a = R @ self._axis_base[i]
-            if self._revolute[i]:
-                o = pose[:3] + R @ self._origin_base[i]
-                skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-                self._jac_p[i] = skew  # a x p
-                self._jac0[i] = -skew @ o  # - a x o
-            else:
-                self._jac0[i] = a
+        """dp/dq = w x p + b of the instances `ids` at base poses (x, y, z, yaw): jac_p = skew(w), jac0 = b."""
+        axis = rotate_yaw(poses[:, 3], self._axis_base[ids])
+        origin = poses[:, :3] + rotate_yaw(poses[:, 3], self._origin_base[ids])
+        w, b = point_velocity_map(axis, origin, self._revolute[ids])
+        self._jac_p[ids], self._jac0[ids] = skew(w), b
 
     # ---- state writes ---------------------------------------------------------------------------------------
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:

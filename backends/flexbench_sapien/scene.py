@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexbench.backends.base import BackendError, SimConfig
+from flexbench.geometry import yaw_quat
 from flexbench.objects.model import SimModel, axis_angle_matrix
 
 with warnings.catch_warnings():  # SAPIEN warns at import that no system Vulkan exists; CPU PhysX needs none
@@ -76,8 +77,7 @@ def make_scene(config: SimConfig) -> sapien.Scene:
 
 def base_pose(pose: np.ndarray) -> sapien.Pose:
     """The SAPIEN pose of a base pose (x, y, z, yaw): SAPIEN quaternions are (w, x, y, z)."""
-    x, y, z, yaw = (float(v) for v in pose)
-    return sapien.Pose([x, y, z], [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)])
+    return sapien.Pose([float(v) for v in pose[:3]], yaw_quat(float(pose[3])).tolist())
 
 
 def x_to_axis(axis: np.ndarray) -> np.ndarray:
@@ -91,17 +91,6 @@ def x_to_axis(axis: np.ndarray) -> np.ndarray:
     elif a[0] < 0.0:
         T[:3, :3] = np.diag([-1.0, -1.0, 1.0])
     return T
-
-
-def effective_inertia(model: SimModel) -> float:
-    """Inertia of the moving body along its joint: the mass (prismatic) or the inertia about the joint axis
-    (revolute: the COM inertia about the parallel axis plus m d^2). The axis passes through the link origin."""
-    inertial = model.moving_inertial
-    if model.joint_type == "prismatic":
-        return float(inertial.mass)
-    a = model.axis / np.linalg.norm(model.axis)
-    d2 = float(inertial.com @ inertial.com - (inertial.com @ a) ** 2)
-    return float(a @ (inertial.inertia * a) + inertial.mass * d2)
 
 
 def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name: str) -> Instance:
@@ -122,10 +111,9 @@ def build_instance(scene: sapien.Scene, model: SimModel, pose: np.ndarray, name:
     scene.add_entity(entity)
 
     base = physx.PhysxArticulationLinkComponent(None)
-    lo, hi = _bounds(model.static_hulls)
-    base.mass = model.static_mass
-    base.cmass_local_pose = sapien.Pose((lo + hi) / 2.0)
-    base.inertia = _box_inertia(model.static_mass, hi - lo)
+    base.mass = model.static_inertial.mass
+    base.cmass_local_pose = sapien.Pose(model.static_inertial.com)
+    base.inertia = model.static_inertial.inertia
     base.joint.type = "fixed"  # a fixed root welds the base to the world
 
     link = physx.PhysxArticulationLinkComponent(base)
@@ -181,16 +169,3 @@ def _attach_hulls(
             raise BackendError(f"{name}: {which} hull {k} ({len(vertices)} vertices) cannot be cooked: {exc}") from exc
         shape.set_collision_groups(OBJECT_COLLISION_GROUPS)
         body.attach(shape)
-
-
-def _bounds(hulls: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    if not hulls:
-        return np.zeros(3), np.zeros(3)
-    v = np.concatenate(hulls)
-    return v.min(axis=0), v.max(axis=0)
-
-
-def _box_inertia(mass: float, size: np.ndarray) -> np.ndarray:
-    """Diagonal inertia (kg m^2) of a solid box of `size` (sides clamped to 1 mm, as in SimModel)."""
-    sx, sy, sz = np.maximum(size, 1e-3)
-    return mass / 12.0 * np.array([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2])

@@ -25,6 +25,7 @@ from typing import ClassVar, Sequence
 
 import numpy as np
 
+from flexbench.geometry import cross
 from flexbench.objects.model import ArticulatedObject
 
 
@@ -51,6 +52,14 @@ class SimConfig:
 
 
 GRAVITY = 9.81
+
+
+def point_velocity_map(axis: np.ndarray, origin: np.ndarray, revolute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dp/dq = w x p + b of a world point p on each target link, from the world joint axes (N, 3) and a point on
+    each axis (N, 3): prismatic w = 0, b = a; revolute w = a, b = -a x o. The generalized force of a world force F
+    held at p is then tau = F . (w x p + b), constant over a control step for a welded base (see Backend)."""
+    rev = np.asarray(revolute, dtype=bool)[:, None]
+    return np.where(rev, axis, 0.0), np.where(rev, -cross(axis, origin), axis)
 
 
 # How far (m) an application point may lie outside its link's bounding sphere before it is rejected.

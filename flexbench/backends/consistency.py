@@ -13,8 +13,8 @@ from typing import Sequence
 import numpy as np
 
 from flexbench.backends import make_backend
-from flexbench.backends.base import SimConfig
-from flexbench.geometry import quat_rotate, transform_points
+from flexbench.backends.base import SimConfig, point_velocity_map
+from flexbench.geometry import cross, quat_rotate, transform_points
 from flexbench.objects.model import ArticulatedObject
 
 # A base pose off the origin and turned, so every frame conversion of a backend is exercised.
@@ -30,10 +30,9 @@ def joint_axes(objects: Sequence[ArticulatedObject]) -> tuple[np.ndarray, np.nda
 def opening_directions(axes: np.ndarray, revolute: np.ndarray, link_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Unit world directions (N, 3) in which `points` on the target links move as the joints open (dp/dq).
     The link frame is the joint frame, so each axis (link frame) passes through its link's origin."""
-    axis = quat_rotate(link_poses[:, 3:7], axes)
-    tangent = np.cross(axis, points - link_poses[:, :3])
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
-    return np.where(revolute[:, None], tangent, axis)
+    w, b = point_velocity_map(quat_rotate(link_poses[:, 3:7], axes), link_poses[:, :3], revolute)
+    dp_dq = cross(w, points) + b
+    return dp_dq / np.maximum(np.linalg.norm(dp_dq, axis=1, keepdims=True), 1e-12)
 
 
 def handle_point(obj: ArticulatedObject) -> np.ndarray:

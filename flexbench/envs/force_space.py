@@ -30,8 +30,8 @@ from typing import Any, Literal, Sequence
 import numpy as np
 
 from flexbench.backends import Backend, SimConfig, make_backend
-from flexbench.envs.frames import axis_frames, rotate, rotate_back, rotate_yaw
-from flexbench.geometry import transform_points
+from flexbench.envs.frames import axis_frames, rotate, rotate_back
+from flexbench.geometry import rotate_yaw, transform_points
 from flexbench.envs.rewards import REWARD_VARIANTS, FlexCodeReward, flex_code_reward, paper_reward
 from flexbench.objects.model import ArticulatedObject, FlexJointType
 

@@ -19,12 +19,6 @@ _TINY = 1e-9
 _X, _Y, _Z = np.eye(3)
 
 
-def rotate_yaw(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors v (N, 3) rotated by `yaw` (N,) about world z (the base-pose convention of flexbench scenes)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
-
-
 def unit(v: np.ndarray) -> np.ndarray:
     """Row-wise unit vectors of v (N, 3); zero rows stay zero."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)

@@ -198,11 +198,6 @@ class ArticulatedObject:
                 (moving_hulls if name in moving else static_hulls).append(v)
         if not moving_hulls:
             raise ValueError(f"{self.folder}: target link {self.target_link!r} has no collision geometry")
-        allv = np.concatenate(moving_hulls)
-        lo, hi = allv.min(axis=0), allv.max(axis=0)
-        size = np.maximum(hi - lo, 1e-3)
-        m = self.physics.movable_link_mass
-        inertia = m / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2, size[0] ** 2 + size[1] ** 2])
         is_p = self.joint_type == "prismatic"
         return SimModel(
             static_hulls=static_hulls,
@@ -212,8 +207,8 @@ class ArticulatedObject:
             joint_type=self.joint_type,
             lower=j.lower,
             upper=j.upper,
-            moving_inertial=Inertial(mass=m, com=(lo + hi) / 2.0, inertia=inertia),
-            static_mass=self.physics.static_link_mass,
+            moving_inertial=box_inertial(self.physics.movable_link_mass, moving_hulls),
+            static_inertial=box_inertial(self.physics.static_link_mass, static_hulls),
             damping=self.physics.prismatic_damping if is_p else self.physics.revolute_damping,
             joint_friction=self.physics.joint_friction,
             contact_friction=self.physics.contact_friction,
@@ -246,12 +241,36 @@ class SimModel:
     lower: float
     upper: float
     moving_inertial: Inertial
-    static_mass: float
+    static_inertial: Inertial
     damping: float
     joint_friction: float
     contact_friction: float
     limit_stiffness: float
     limit_damping: float
+
+    @property
+    def effective_inertia(self) -> float:
+        """Inertia of the moving body along/about its joint (kg or kg m^2): the mass (prismatic), or the COM inertia
+        about the axis plus m d^2 (revolute; the axis passes through the moving-body origin)."""
+        inertial = self.moving_inertial
+        if self.joint_type == "prismatic":
+            return float(inertial.mass)
+        a = self.axis / np.linalg.norm(self.axis)
+        d2 = float(inertial.com @ inertial.com - (inertial.com @ a) ** 2)
+        return float(a @ (inertial.inertia * a) + inertial.mass * d2)
+
+
+def box_inertial(mass: float, hulls: list[np.ndarray]) -> Inertial:
+    """Mass properties of a solid box of `mass` over the hulls' bounding box (sides at least 1 mm; a 1 mm cube at
+    the origin when there is no geometry): the one inertia model every backend is given."""
+    if hulls:
+        v = np.concatenate(hulls)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+    else:
+        lo = hi = np.zeros(3)
+    s = np.maximum(hi - lo, 1e-3)
+    inertia = mass / 12.0 * np.array([s[1] ** 2 + s[2] ** 2, s[0] ** 2 + s[2] ** 2, s[0] ** 2 + s[1] ** 2])
+    return Inertial(mass=mass, com=(lo + hi) / 2.0, inertia=inertia)
 
 
 def joint_motion(joint: Joint, value: float) -> np.ndarray:
