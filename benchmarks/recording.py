@@ -46,7 +46,7 @@ class NullRecorder:
 
     def log_step(self, *rows) -> None: ...
 
-    def end_episode(self, instance, success, chi) -> None: ...
+    def end_episodes(self, instances, success, chi) -> None: ...
 
 
 def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder, rows: list | None) -> float:
@@ -66,8 +66,8 @@ def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder, rows: list | No
             env.reset_slots(done)
     elapsed = time.perf_counter() - start
     if isinstance(recorder, McapRecorder):
-        for slot in np.flatnonzero(env.running):
-            recorder.end_episode(int(slot), False, 0.0)
+        open_slots = np.flatnonzero(env.running)
+        recorder.end_episodes(open_slots, np.zeros(len(open_slots), bool), np.zeros(len(open_slots)))
     return elapsed
 
 
@@ -85,8 +85,8 @@ def replay(rows: list, num_envs: int, path: Path, viewer_every: int, episode_ste
                     index += 1
             rec.log_step(*row)
             if k % episode_steps == episode_steps - 1 or k == len(rows) - 1:
-                for s in range(num_envs):
-                    rec.end_episode(s, False, 0.0)
+                rec.end_episodes(np.arange(num_envs), np.zeros(num_envs, bool), np.zeros(num_envs))
+        rec.close()
         return time.perf_counter() - start
 
 
@@ -117,8 +117,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--backends", default="mujoco,sapien,pybullet")
     parser.add_argument("--num-envs", type=int, default=24)
-    parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--viewer-every", type=int, default=VIEWER_EVERY)
     args = parser.parse_args()
     console = Console(width=150)

@@ -216,8 +216,8 @@ def test_recorder_hook_sees_every_step_and_episode(tmp_path):
             assert state.shape == (3, 6) and link_pose.shape == (3, 7) and active.shape == (3,)
             self.steps += 1
 
-        def end_episode(self, instance, success, chi):
-            self.ended.append((instance, success, chi))
+        def end_episodes(self, instances, success, chi):
+            self.ended.extend(zip(instances.tolist(), success.tolist(), chi.tolist()))
 
     env = fake_env("prismatic", n=3, frame="world")
     env.recorder = rec = Recorder()

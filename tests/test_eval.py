@@ -143,8 +143,8 @@ def test_recorder_receives_every_evaluation_episode_with_unique_indices():
         def log_step(self, *args):
             pass
 
-        def end_episode(self, instance, success, chi):
-            self.ended += 1
+        def end_episodes(self, instances, success, chi):
+            self.ended += len(instances)
 
     rec = Recorder()
     objects = [make_drawer(), make_door()]

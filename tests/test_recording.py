@@ -37,9 +37,10 @@ def random_rows(rng: np.random.Generator, n: int, t: float) -> dict[str, np.ndar
 
 
 def record_synthetic(path: Path, lengths: list[list[int]], viewer_every: int = 1, seed: int = 0,
-                     on_end=None) -> dict[int, dict]:
+                     on_end=None, together: bool = False) -> dict[int, dict]:
     """Drive a recorder with len(lengths) instances, instance i running episodes of lengths[i] back to back
-    (staggered across instances); returns the expected arrays and outcome of every episode by its index."""
+    (staggered across instances); returns the expected arrays and outcome of every episode by its index.
+    `together`: the episodes that end in the same step are ended by one `end_episodes` call (as the env does)."""
     rng = np.random.default_rng(seed)
     n = len(lengths)
     queues = [list(ls) for ls in lengths]
@@ -59,20 +60,24 @@ def record_synthetic(path: Path, lengths: list[list[int]], viewer_every: int = 1
             rows["t"] = np.full(n, step * 0.05) + np.arange(n)  # per-instance clocks
             rec.log_step(**rows)
             step += 1
-            for i in range(n):
+            ended = []
+            for i in reversed(range(n)):  # ends in a different order than the instances
                 if current[i] is not None:
                     current[i]["rows"].append({k: np.array(v[i]) for k, v in rows.items()})
                     if len(current[i]["rows"]) == current[i]["length"]:
-                        ep = current[i]
-                        success, chi = bool(rng.random() < 0.5), float(rng.random())
-                        rec.end_episode(i, success, chi)
-                        expected[ep["meta"].index] = {
-                            "meta": ep["meta"], "instance": i, "succeeded": success, "chi": chi,
-                            **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS},
-                        }
+                        ended.append((i, current[i], bool(rng.random() < 0.5), float(rng.random())))
                         current[i] = None
-                        if on_end is not None:
-                            on_end(ep["meta"].index)
+            if together and ended:
+                rec.end_episodes([i for i, *_ in ended], [ok for *_, ok, _ in ended], [x for *_, x in ended])
+            for i, ep, success, chi in ended:
+                if not together:
+                    rec.end_episode(i, success, chi)
+                expected[ep["meta"].index] = {
+                    "meta": ep["meta"], "instance": i, "succeeded": success, "chi": chi,
+                    **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS},
+                }
+                if on_end is not None:
+                    on_end(ep["meta"].index)
     return expected
 
 
@@ -92,6 +97,44 @@ def synthetic(tmp_path_factory) -> tuple[Path, dict[int, dict]]:
     # 3 instances, staggered; one episode of 600 steps forces the buffers to grow past their initial capacity.
     expected = record_synthetic(path, [[5, 600, 3], [40, 40, 1], [17, 2, 9, 30]], viewer_every=1)
     return path, expected
+
+
+def test_episodes_ended_together_share_chunks_and_read_back_identical(tmp_path):
+    from flexbench.recording.reader import McapFile
+    from flexbench.recording.recover import recover
+
+    path = tmp_path / "together.mcap"
+    # all three instances end their first episodes at step 5 and their last ones at step 50, in one call each
+    expected = record_synthetic(path, [[5, 45], [5, 300, 1], [5, 10, 35]], viewer_every=3, together=True)
+    with McapEpisodes(path) as episodes:
+        assert len(episodes) == len(expected) == 8
+        for episode in episodes:
+            assert_episode_equal(episode, expected[episode.meta.index])
+    with McapFile(path) as file:
+        step_chunks = [c for c in file.summary.chunk_indexes if 1 in c.message_index_offsets]
+        assert len(step_chunks) < len(expected)  # ended together: one chunk per end_episodes call
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(path.read_bytes()[:-200])  # no summary, as after a kill
+    report = recover(truncated, tmp_path / "recovered.mcap")
+    assert sorted(report.kept) == sorted(expected) and not report.dropped
+    with McapEpisodes(tmp_path / "recovered.mcap") as episodes:
+        for episode in episodes:
+            assert_episode_equal(episode, expected[episode.meta.index])
+
+
+def test_end_episodes_rejects_unknown_and_repeated_instances(tmp_path):
+    with McapRecorder(tmp_path / "x.mcap", {}) as rec:
+        rec.begin_episode(0, EpisodeMeta(0, 0, "b", "v", "o", "c", "prismatic"))
+        rec.log_step(**random_rows(np.random.default_rng(0), 1, 0.0))
+        with pytest.raises(ValueError, match="no episode is open on instance 3"):
+            rec.end_episodes([0, 3], [True, True], [1.0, 1.0])
+        with pytest.raises(ValueError, match="given twice"):
+            rec.end_episodes([0, 0], [True, True], [1.0, 1.0])
+        with pytest.raises(ValueError, match="1 instances, 2 successes"):
+            rec.end_episodes([0], [True, False], [1.0])
+        rec.end_episodes([0], [True], [1.0])  # nothing was lost by the refused calls
+    with McapEpisodes(tmp_path / "x.mcap") as episodes:
+        assert len(episodes) == 1 and len(episodes[0]) == 1
 
 
 def test_synthetic_round_trip_reads_back_identical_arrays(synthetic):
@@ -307,11 +350,12 @@ class CapturingRecorder(McapRecorder):
                                          "qd": np.array(qd[i]), "link_pose": np.array(link_pose[i]),
                                          "success": np.array(False), "active": np.array(True)})
 
-    def end_episode(self, instance, success, chi) -> None:
-        super().end_episode(instance, success, chi)
-        ep = self.open.pop(instance)
-        self.done[ep["meta"].index] = {"meta": ep["meta"], "instance": instance, "succeeded": success, "chi": chi,
-                                       **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS}}
+    def end_episodes(self, instances, success, chi) -> None:
+        super().end_episodes(instances, success, chi)
+        for instance, ok, x in zip(instances, success, chi):
+            ep = self.open.pop(int(instance))
+            self.done[ep["meta"].index] = {"meta": ep["meta"], "instance": int(instance), "succeeded": bool(ok),
+                                           "chi": float(x), **{k: np.stack([r[k] for r in ep["rows"]]) for k in FIELDS}}
 
 
 @pytest.fixture(scope="module")

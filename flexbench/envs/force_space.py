@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Protocol, Sequence
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from flexbench.envs.frames import axis_frames, rotate, rotate_back
 from flexbench.geometry import rotate_yaw, transform_points
 from flexbench.envs.rewards import REWARD_VARIANTS, FlexCodeReward, flex_code_reward, paper_reward
 from flexbench.objects.model import ArticulatedObject, FlexJointType
+
+if TYPE_CHECKING:
+    from flexbench.recording import EpisodeMeta
 
 STATE_DIM = 6
 ACTION_DIM = 3
@@ -118,6 +121,23 @@ class EpisodeLog:
         self.extend(**{k: np.asarray(state[k], dtype=np.float64) for k in self.FIELDS})
 
 
+class EpisodeRecorder(Protocol):
+    """What `ForceSpaceEnv.recorder` is called with (`flexbench.recording.McapRecorder` implements it): per slot,
+    `begin_episode` at a reset, `log_initial` for the rows before the first force, `log_step` after every step with
+    full (N, ...) arrays, and `end_episodes` once per step for the slots whose episodes ended in it."""
+
+    def begin_episode(self, instance: int, meta: EpisodeMeta) -> None: ...
+
+    def log_initial(self, instances: np.ndarray, state: np.ndarray, point: np.ndarray, q: np.ndarray,
+                    qd: np.ndarray, link_pose: np.ndarray) -> None: ...
+
+    def log_step(self, t: np.ndarray, state: np.ndarray, force: np.ndarray, point: np.ndarray, reward: np.ndarray,
+                 q: np.ndarray, qd: np.ndarray, link_pose: np.ndarray, success: np.ndarray,
+                 active: np.ndarray) -> None: ...
+
+    def end_episodes(self, instances: np.ndarray, success: np.ndarray, chi: np.ndarray) -> None: ...
+
+
 class ForceSpaceEnv:
     """N force-space episodes in one backend scene. Arrays returned by `step`/`reset` are views into preallocated
     buffers, valid until the next call; copy them to keep them."""
@@ -140,7 +160,7 @@ class ForceSpaceEnv:
             slot_objects = [list(range(M))] * N
         if len(slot_objects) != N or any(len(s) == 0 or min(s) < 0 or max(s) >= M for s in slot_objects):
             raise EnvConfigError(f"slot_objects: expected {N} non-empty lists of indices in [0, {M})")
-        self.recorder: Any = None
+        self.recorder: EpisodeRecorder | None = None
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.yaw_range = tuple(cfg.yaw_range)
@@ -198,6 +218,8 @@ class ForceSpaceEnv:
         self.action = np.zeros((N, 3))  # the applied force in the state frame (clipped)
         self.force = np.zeros((N, 3))  # the applied force in the world
         self.reward = np.zeros(N)
+        self._record_t, self._record_qd, self._record_pose = np.zeros(N), np.zeros(N), np.zeros((N, 7))
+        self._sim_version: str | None = None
         self.cos = np.zeros(N)  # sign(dq) cos(theta(F, dx)): the step's term of chi
         self.terminated = np.zeros(N, dtype=bool)
         self.truncated = np.zeros(N, dtype=bool)
@@ -356,8 +378,7 @@ class ForceSpaceEnv:
         )
         self.running[slots] = False
         if self.recorder is not None:
-            for s, ok, x in zip(slots.tolist(), self.success[slots].tolist(), chi.tolist()):
-                self.recorder.end_episode(s, bool(ok), float(x))
+            self.recorder.end_episodes(slots, self.success[slots], chi)
 
     def _update_state(self, slots: np.ndarray | None) -> None:
         """Recompute the world state and the observation of `slots` (None: all) from h, c, p, p0."""
@@ -383,37 +404,32 @@ class ForceSpaceEnv:
     def _record_begin(self, slots: np.ndarray) -> None:
         from flexbench.recording import EpisodeMeta
 
+        backend = self.backend
+        if self._sim_version is None:
+            self._sim_version = backend.simulator_version()  # some backends read package metadata: slow
         for s in slots.tolist():
             o = self.objects[int(self.obj[s])]
             meta = EpisodeMeta(
                 index=int(self.episode_index[s]),
                 seed=int(self.seed),
-                backend=self.backend.name,
-                sim_version=self.backend.simulator_version(),
+                backend=backend.name,
+                sim_version=self._sim_version,
                 object_id=o.anno_id,
                 category=o.category,
                 joint_type=o.joint_type,
             )
             self.recorder.begin_episode(s, meta)
         active = self.active
-        self.recorder.log_initial(slots, self.world_state, self.p, self.q, self.backend.joint_velocities()[active],
-                                  self.backend.link_poses()[active])
+        self.recorder.log_initial(slots, self.world_state, self.p, self.q, backend.joint_velocities()[active],
+                                  backend.link_poses()[active])
 
     def _record_step(self) -> None:
         """Log the step just taken (the recorder copies the rows: the env's buffers are passed as they are)."""
-        active = self.active
-        self.recorder.log_step(
-            self.t * self.backend.config.control_dt,
-            self.world_state,
-            self.force,
-            self.p,
-            self.reward,
-            self.q,
-            self.backend.joint_velocities()[active],
-            self.backend.link_poses()[active],
-            self.success,
-            self.running,
-        )
+        np.multiply(self.t, self.backend.config.control_dt, out=self._record_t)
+        np.take(self.backend.joint_velocities(), self.active, out=self._record_qd)
+        np.take(self.backend.link_poses(), self.active, axis=0, out=self._record_pose)
+        self.recorder.log_step(self._record_t, self.world_state, self.force, self.p, self.reward, self.q,
+                               self._record_qd, self._record_pose, self.success, self.running)
 
     # ---- misc -----------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

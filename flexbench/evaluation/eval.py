@@ -11,12 +11,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from flexbench.backends import Backend
-from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
+from flexbench.envs.force_space import EnvConfig, EpisodeRecorder, ForceSpaceEnv
 from flexbench.evaluation.results import SCHEMA_VERSION, ResultRow
 from flexbench.learn.policy import Policy
 from flexbench.objects.model import ArticulatedObject
@@ -78,12 +78,12 @@ def evaluate_policy(
     backend: Callable[[], Backend] | None = None,
     progress: Callable[[int], None] | None = None,
     categories: list[str] | None = None,
-    recorder: Any = None,
+    recorder: EpisodeRecorder | None = None,
 ) -> EvalRun:
     """Run `config.seeds` x `config.trials` episodes on every object whose joint type the policy handles.
     `backend` builds a fresh backend per scene (default: the registered `config.backend`); `progress(n)` is
     called after each seed of each scene with the number of episodes done; `categories` override the objects';
-    `recorder` (an McapRecorder) receives every episode, numbered across scenes."""
+    `recorder` (e.g. an McapRecorder) receives every episode, numbered across scenes."""
     run = EvalRun(objects, categories if categories is not None else [o.category for o in objects])
     episodes = 0
     for joint in ("prismatic", "revolute"):

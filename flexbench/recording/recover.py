@@ -1,7 +1,8 @@
 """Rewrite a damaged or truncated flexbench recording into a valid, indexed MCAP file.
 
-The recorder writes each episode's step chunk(s) before the episode's Metadata record and flushes after it, so an
-episode is complete exactly when its record survived and its step messages check out (count, order, identity).
+The recorder writes the step chunk(s) of the episodes ending in a step before their Metadata records and flushes
+after them, so an episode is complete exactly when its record survived and its step messages check out (count,
+order, identity); episodes ended together share chunks, each takes its own log-time range from them.
 `recover` scans the file front to back (`reader.scan`), copies schemas, channels, the run record and
 attachments, and copies each complete episode's step messages and record. The viewer topics (written in batches,
 so the last ones may be missing after a kill) are rebuilt from the step records; nothing else is kept.

@@ -176,7 +176,9 @@ class FixedFields:
             self._template = np.zeros(1, self.dtype)
             for name, data in self.keys.items():
                 self._template[name] = np.frombuffer(data, np.uint8)
-        return np.repeat(self._template, n)
+        out = np.empty(n, self.dtype)
+        out.view(np.uint8).reshape(n, self.size)[:] = self._template.view(np.uint8)  # one broadcast copy
+        return out
 
     def encode(self, n: int, values: dict[str, np.ndarray | float]) -> np.ndarray:
         """(n, size) uint8: n messages with the given value fields (every value field must be given)."""

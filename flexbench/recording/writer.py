@@ -42,9 +42,10 @@ from flexbench import __version__
 from flexbench.recording.wire import MESSAGE_HEAD_SIZE, ByteRows, FixedFields, mcap_message_index, message_record_head
 
 MAGIC = b"\x89MCAP0\r\n"
-# A fast zstd level: compressing is the largest single cost of writing an episode, and on recorded env data level
-# -3 runs about 1.6 times as fast as level 1 for about 14 % more bytes (benchmarks/recording.py measures both).
-COMPRESSION_LEVEL = -3
+# A fast zstd level: compressing is the largest single cost of writing an episode. On recorded env data (3.2 MB of
+# MuJoCo episodes) level -5 ran at 1060 MB/s for 0.478 of the bytes, level -3 at 857 MB/s (0.462), level 1 at
+# 464 MB/s (0.430); benchmarks/recording.py measures level 1 against this one.
+COMPRESSION_LEVEL = -5
 PROFILE = "flexbench"
 LIBRARY = f"flexbench {__version__}"
 
@@ -52,6 +53,15 @@ LIBRARY = f"flexbench {__version__}"
 @functools.lru_cache(maxsize=None)
 def _head_layout(channel_id: int) -> FixedFields:
     return message_record_head(channel_id)
+
+
+def _text(value: str) -> bytes:
+    """An MCAP string: uint32 byte length, then UTF-8."""
+    raw = value.encode()
+    return struct.pack("<I", len(raw)) + raw
+
+
+_key_text = functools.lru_cache(maxsize=4096)(_text)  # metadata names and keys repeat in every record
 
 
 @dataclass
@@ -136,12 +146,8 @@ class McapWriter:
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A Metadata record (name, then a map of string pairs), encoded directly: one per episode."""
-        def text(value: str) -> bytes:
-            raw = value.encode()
-            return struct.pack("<I", len(raw)) + raw
-
-        pairs = b"".join(text(k) + text(v) for k, v in data.items())
-        body = text(name) + struct.pack("<I", len(pairs)) + pairs
+        pairs = b"".join([_key_text(k) + _text(v) for k, v in data.items()])
+        body = _key_text(name) + struct.pack("<I", len(pairs)) + pairs
         offset = self._emit(struct.pack("<BQ", Opcode.METADATA, len(body)) + body)
         self._metadata_indexes.append(MetadataIndex(offset=offset, length=9 + len(body), name=name))
 
