@@ -6,6 +6,8 @@
    noise per axis, 3 outliers displaced 1-5 cm): arcs per angle (5..90 deg) x radius (0.1..1 m) x noise (0..2 mm),
    each cell with its curvature SNR (sum of squared arc-to-line distances / noise^2; below ~50 no estimator tells
    an arc from a line reliably), and lines of the same lengths.
+   Then how many type calls `JointEstimate.identifiable` vouches for, how many of those are right, and how many of
+   the wrong calls it flags.
 2. Axis error at 1 mm noise per arc cell: median and 99th percentile against the Cramer-Rao bound on its
    standard deviation, and the median standard deviation the estimator reports.
 3. Per backend x bundled test object (datasets/default, split test; one scene per backend, random yaws, 40 %
@@ -40,14 +42,15 @@ SPACING_M = 3.0
 
 
 def synthetic_grid(trials: int, seed: int, progress: Progress) -> tuple[dict, float]:
-    """Per (angle, radius, noise): arc and line type accuracy, SNR, arc axis errors, bounds, reported stds."""
+    """Per (angle, radius, noise): arc and line type accuracy, SNR, arc axis errors, bounds, reported stds, and
+    (right, identifiable) per type call."""
     cells, fits, cpu = {}, 0, 0.0
     task = progress.add_task("synthetic grid", total=len(ANGLES_DEG) * len(RADII) * len(NOISES))
     for angle in ANGLES_DEG:
         for radius in RADII:
             for noise in NOISES:
                 rng = np.random.default_rng([seed, angle, int(radius * 10), int(noise * 1e5)])
-                cell = {"arc_ok": 0, "line_ok": 0, "errors": [], "bounds": [], "stds": []}
+                cell = {"arc_ok": 0, "line_ok": 0, "errors": [], "bounds": [], "stds": [], "calls": []}
                 for _ in range(trials):
                     arc = arc_trajectory(rng, angle, radius, noise)
                     line = line_trajectory(rng, np.radians(angle) * radius, noise)
@@ -59,6 +62,8 @@ def synthetic_grid(trials: int, seed: int, progress: Progress) -> tuple[dict, fl
                             est = None
                         cpu += time.process_time() - start
                         fits += 1
+                        if est is not None:
+                            cell["calls"].append((est.joint_type == traj.joint_type, est.identifiable))
                         if est is not None and est.joint_type == traj.joint_type:
                             cell[key] += 1
                             if traj is arc and noise > 0:
@@ -141,6 +146,13 @@ def main() -> int:
         f"({len(identifiable)} of {len(cells)}): arcs {sum(c['arc_ok'] for c in identifiable) / (len(identifiable) * args.trials):.1%}, "
         f"lines {sum(c['line_ok'] for c in identifiable) / (len(identifiable) * args.trials):.1%}; "
         f"{cpu_per_fit * 1e3:.1f} ms CPU per estimate"
+    )
+    calls = [call for c in cells.values() for call in c["calls"]]
+    flagged = [right for right, identifiable in calls if identifiable]
+    wrong = [identifiable for right, identifiable in calls if not right]
+    console.print(
+        f"identifiable calls (JointEstimate.identifiable): {len(flagged)} of {len(calls)}, {np.mean(flagged):.1%} of "
+        f"them right; wrong calls: {len(wrong)}, {1 - np.mean(wrong) if wrong else 1:.1%} of them flagged not identifiable"
     )
 
     table = Table(title="2. axis error at 1 mm noise (arcs typed right), deg")

@@ -188,3 +188,36 @@ def test_degenerate_inputs_raise_estimation_error(points, message):
     with pytest.raises(EstimationError, match=message.replace("(", r"\(").replace(")", r"\)")):
         estimate_joint(points)
     assert issubclass(EstimationError, ValueError)
+
+
+def test_resolvable_radius_is_where_the_curvature_snr_reaches_the_threshold():
+    from flexbench.estimation.fit import IDENTIFIABLE_SNR, resolvable_radius
+
+    for angle, radius, noise in ((10, 0.3, 1e-3), (45, 0.1, 2e-3), (90, 1.0, 0.5e-3)):
+        clean = arc_trajectory(np.random.default_rng(3), angle, radius, 0.0).clean
+        x = clean - clean.mean(axis=0)
+        along = x @ np.linalg.svd(x, full_matrices=False)[2][0]
+        # the arc's SNR scales as 1 / r^2: it reaches the threshold at radius * sqrt(snr / threshold)
+        want = radius * np.sqrt(curvature_snr(clean, noise) / IDENTIFIABLE_SNR)
+        assert resolvable_radius(along, noise) == pytest.approx(want, rel=0.15)
+
+
+def test_calls_the_data_cannot_make_are_flagged_not_identifiable():
+    """Where arcs and lines look alike (curvature SNR < 10) the type calls are coin flips; the estimator says so."""
+    rng = np.random.default_rng(11)
+    wrong, flagged = 0, 0
+    for angle, radius, noise in ((5, 0.1, 1e-3), (10, 0.1, 2e-3), (10, 0.1, 1e-3), (20, 0.1, 2e-3), (5, 0.3, 2e-3)):
+        for _ in range(12):
+            for traj in (arc_trajectory(rng, angle, radius, noise), line_trajectory(rng, np.radians(angle) * radius, noise)):
+                est = estimate_joint(traj.points)
+                if est.joint_type != traj.joint_type:
+                    wrong += 1
+                    flagged += not est.identifiable
+    assert wrong >= 20, "these cells should defeat any estimator"
+    assert flagged / wrong >= 0.95, f"{wrong - flagged} of {wrong} wrong calls claimed to be identifiable"
+
+
+def test_clear_arcs_are_identifiable(grid_results):
+    rows = [est.joint_type == "revolute" and est.identifiable for (angle, radius, noise), traj, est in grid_results
+            if traj.joint_type == "revolute" and noise > 0 and curvature_snr(traj.clean, noise) >= 2 * MIN_SNR]
+    assert len(rows) >= 100 and np.mean(rows) >= 0.97, f"{np.mean(rows):.3f} of {len(rows)}"

@@ -69,7 +69,8 @@ def estimate(
     report["estimate"] = {
         "joint_type": est.joint_type, "axis": est.axis.tolist(), "origin": est.origin.tolist(),
         "radius": None if math.isnan(est.radius) else est.radius, "log_likelihood_ratio": est.log_likelihood_ratio,
-        "bic_margin": est.bic_margin, "axis_std_deg": est.axis_std_deg, "origin_std_m": est.origin_std,
+        "bic_margin": est.bic_margin, "resolvable_radius_m": est.resolvable_radius, "identifiable": est.identifiable,
+        "axis_std_deg": est.axis_std_deg, "origin_std_m": est.origin_std,
         "sigma_m": est.sigma, "num_points": est.num_points,
     }
     report["errors"] = {
@@ -100,6 +101,8 @@ def _emit(report: dict, as_json: bool, console) -> None:
         f"(> 0: revolute); axis std {est['axis_std_deg']:.3f} deg, noise {est['sigma_m']:.2e} m over {est['num_points']} points",
         highlight=False,
     )
+    note = "" if est["identifiable"] else " [yellow]not identifiable: probe further[/]"
+    console.print(f"  resolves  hinges up to {est['resolvable_radius_m']:.3g} m radius from a slide{note}", highlight=False)
     verdict = "[green]type right[/]" if err["type_correct"] else "[red]type WRONG[/]"
     extra = ""
     if err["origin_error_m"] is not None:

@@ -24,6 +24,14 @@ ln L_circle - ln L_line > ln 2T. On a straight path 2 (ln L_circle - ln L_line) 
 about 1 / 2T, the chi-square(2) tail beyond 2 ln 2T (half the rate of ln T). The radius is bounded by
 `max_radius` (rho), so a nearly straight path cannot be explained by a huge circle either.
 
+Identifiability. An arc of radius r over a path deviates from its best line by (x^2 - its line fit) / 2r at
+position x along it, so over the observed positions and at the fitted noise s it reaches a curvature SNR
+(sum of squared deviations / s^2) of IDENTIFIABLE_SNR exactly at `resolvable_radius`: hinges up to that radius
+are told from a slide, larger ones are not, whatever the estimator (`benchmarks/estimation.py` shows the BIC
+choice getting >= 99 % of arcs right from that SNR on, and no better than chance far below it). A revolute call
+is identifiable when its radius is within it; a prismatic one when it reaches `max_radius` (no allowed hinge could
+hide in the line). A call that is not identifiable asks for a longer probe.
+
 Uncertainty. The robust (sandwich) covariance H^-1 M H^-1 of the path parameters from the per-point scores
 (M) and the Hessian of -ln L (H), reported as the axis direction's angular standard deviation (the root of the
 two tilt variances) and the standard deviation of the axis line's position at the origin, across the axis.
@@ -38,6 +46,7 @@ import numpy as np
 from flexbench.geometry import cross
 from flexbench.objects.model import FlexJointType, axis_angle_matrix
 
+IDENTIFIABLE_SNR = 50.0  # curvature SNR from which a type call is reliable (see the module docstring)
 MIN_POINTS = 4  # a circle passes through any 3 points, so a type comparison needs at least 4
 ETA_RANGE = (np.log(1e-4 / (1 - 1e-4)), 0.0)  # logit of the outlier fraction: eps in [1e-4, 0.5]
 
@@ -96,7 +105,8 @@ class JointEstimate:
     is along it (prismatic) or about it by the right-hand rule (revolute). `origin` is the circle centre (a point on the
     axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN
     for a prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
-    (positive: revolute). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
+    (positive: revolute). `resolvable_radius` (m): the largest hinge radius this trajectory tells from a slide;
+    `identifiable`: the call is one the data can make (module docstring). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
 
     joint_type: FlexJointType
     axis: np.ndarray
@@ -104,6 +114,8 @@ class JointEstimate:
     radius: float
     log_likelihood_ratio: float
     bic_margin: float
+    resolvable_radius: float
+    identifiable: bool
     axis_std_deg: float
     origin_std: float
     radius_std: float
@@ -129,23 +141,36 @@ def estimate_joint(
     n = len(p)
     llr = circle.log_likelihood - line.log_likelihood
     bic_margin = 2.0 * llr - (6 - 4) * np.log(2 * n)
+    u = line.direction
+    along = (p - line.point) @ u
+    inlier = line.inlier_probability >= 0.5
     if bic_margin > 0:
         inlier = circle.inlier_probability >= 0.5
         start = p[inlier][0] - circle.centre
         tangent = cross(circle.normal, start - (start @ circle.normal) * circle.normal)
         sign = _sign(tangent, positive_direction, _angles(p, circle.centre, circle.normal), inlier)
+        resolvable = resolvable_radius(along[inlier], circle.sigma)
         return JointEstimate(
-            "revolute", sign * circle.normal, circle.centre, circle.radius, llr, bic_margin,
+            "revolute", sign * circle.normal, circle.centre, circle.radius, llr, bic_margin, resolvable,
+            bool(circle.radius <= resolvable),
             float(np.degrees(circle.normal_std_rad)), circle.centre_std, circle.radius_std, circle.sigma, n, line, circle,
         )
-    u = line.direction
-    along = (p - line.point) @ u
-    inlier = line.inlier_probability >= 0.5
     origin = line.point + along[inlier][0] * u
+    resolvable = resolvable_radius(along[inlier], line.sigma)
     return JointEstimate(
         "prismatic", _sign(u, positive_direction, along, inlier) * u, origin, float("nan"), llr, bic_margin,
+        resolvable, bool(resolvable >= config.max_radius),
         float(np.degrees(line.direction_std_rad)), line.point_std, float("nan"), line.sigma, n, line, circle,
     )
+
+
+def resolvable_radius(along: np.ndarray, sigma: float) -> float:
+    """The largest arc radius (m) whose deviation from a line, over points at positions `along` (m) on it, reaches
+    IDENTIFIABLE_SNR at per-axis noise `sigma` (m)."""
+    x = along - along.mean()
+    bulge = x * x
+    bulge -= bulge.mean() + x * (bulge @ x) / max(x @ x, 1e-300)  # what a line through the points cannot absorb
+    return float(np.sqrt(bulge @ bulge / (4.0 * IDENTIFIABLE_SNR)) / sigma)
 
 
 def check_trajectory(points: np.ndarray, config: FitConfig | None = None) -> np.ndarray:
