@@ -1,16 +1,17 @@
 """Cost of MCAP recording: force-space env steps/s with and without a McapRecorder, per backend.
 
-    .venv/bin/python benchmarks/recording.py [--backends mujoco,sapien,pybullet] [--num-envs 24] [--steps 400]
-                                             [--rounds 3] [--viewer-every 1]
+    .venv/bin/python benchmarks/recording.py [--backends mujoco,sapien,pybullet] [--num-envs 24] [--rounds 15]
+                                             [--viewer-every 4]
 
-Per backend: the env (N slots, one prismatic test object each, random forces, finished slots reset at once)
-runs `--steps` control steps without a recorder, with a recorder that ignores every call (the env's own share of
-recording: building the rows it passes) and with a McapRecorder, alternating for `--rounds` rounds; the best
-round of each counts (load from other processes only slows a round down). Prints slot-steps/s, the recording
-overhead (target <= 10 % of step time) and the env's share of it, the recorder's own cost per slot-step (the same
-rows replayed into a recorder with no env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps,
-and the time and ratio of zstd at level 1 against the level the writer uses. Exit code 0 when every overhead is
-within the target, 1 otherwise, 2 on bad input.
+Per backend: the env (N slots, one prismatic test object each, random forces, 200-step episodes that all end
+together) runs segments of one episode per slot without a recorder, with a recorder that ignores every call (the
+env's own share of recording: building the rows it passes) and with one McapRecorder, cycling the three for
+`--rounds` rounds, so that all three see the same load from the rest of the machine; the overhead is the median
+of the per-round ratios (this shared 2-core machine's speed drifts by tens of percent within a minute). Prints
+slot-steps/s, the recording overhead (target <= 10 % of step time) and the env's share of it, the recorder's own
+cost per slot-step (the same rows replayed into a recorder with no env, in 200-step and in 10-step episodes), MB
+written per 1000 slot-steps, and the time and ratio of zstd at level 1 against the level the writer uses. Exit
+code 0 when every overhead is within the target, 1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -49,26 +50,48 @@ class NullRecorder:
     def end_episodes(self, instances, success, chi) -> None: ...
 
 
-def run_env(env: ForceSpaceEnv, steps: int, seed: int, recorder, rows: list | None) -> float:
-    """Seconds for `steps` env steps with random forces (finished slots reset at once); optionally keep the rows
-    the env handed the recorder."""
+class RowCapture(NullRecorder):
+    """Keeps copies of the rows the env logs, to replay them into a recorder alone."""
+
+    def __init__(self) -> None:
+        self.rows: list[list[np.ndarray]] = []
+
+    def log_step(self, *rows) -> None:
+        self.rows.append([np.array(x) for x in rows])
+
+
+def interleaved(env: ForceSpaceEnv, rounds: int, seed: int, recorder: McapRecorder) -> tuple[dict, list]:
+    """Seconds per segment, each segment one whole episode in every slot (all slots end together), cycling
+    plain -> NullRecorder -> McapRecorder `rounds` times so that the three see the same machine load; the file's
+    close (remaining viewer batch, summary) is shared out over the recorded segments. Also returns the rows of
+    one extra, untimed segment, for `replay`."""
     policy = RandomPolicy(np.random.default_rng(seed), env.config.max_force)
-    env.recorder = recorder
+    everyone = np.ones(env.num_envs, dtype=bool)
+
+    def segment(sink) -> float:
+        env.recorder = sink
+        start = time.perf_counter()
+        env.reset_slots(everyone)
+        while True:
+            _, _, terminated, truncated = env.step(policy.act(env.world_state))
+            if (terminated | truncated).all():
+                return time.perf_counter() - start
+
+    env.recorder = None
     env.reset(seed=seed)
-    if rows is not None:
-        original = recorder.log_step
-        recorder.log_step = lambda *a: (rows.append([np.array(x) for x in a]), original(*a))[1]
+    capture = RowCapture()
+    segment(capture)
+    sinks = {"plain": None, "null": NullRecorder(), "mcap": recorder}
+    times: dict[str, list[float]] = {kind: [] for kind in sinks}
+    for _ in range(rounds):
+        for kind, sink in sinks.items():
+            times[kind].append(segment(sink))
+    env.recorder = None
     start = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated = env.step(policy.act(env.world_state))
-        done = terminated | truncated
-        if done.any():
-            env.reset_slots(done)
-    elapsed = time.perf_counter() - start
-    if isinstance(recorder, McapRecorder):
-        open_slots = np.flatnonzero(env.running)
-        recorder.end_episodes(open_slots, np.zeros(len(open_slots), bool), np.zeros(len(open_slots)))
-    return elapsed
+    recorder.close()
+    share = (time.perf_counter() - start) / rounds
+    times["mcap"] = [t + share for t in times["mcap"]]
+    return times, capture.rows
 
 
 def replay(rows: list, num_envs: int, path: Path, viewer_every: int, episode_steps: int) -> float:
@@ -117,8 +140,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--backends", default="mujoco,sapien,pybullet")
     parser.add_argument("--num-envs", type=int, default=24)
-    parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--viewer-every", type=int, default=VIEWER_EVERY)
     args = parser.parse_args()
     console = Console(width=150)
@@ -131,7 +153,8 @@ def main() -> int:
         return 2
     table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "of which env calls",
                   "recorder us/step (200-step ep.)", "(10-step ep.)", "MB / 1000 steps",
-                  title=f"recording cost (viewer_every={args.viewer_every}, best of {args.rounds})")
+                  title=f"recording cost (viewer_every={args.viewer_every}; medians of {args.rounds} interleaved "
+                        f"200-step episodes)")
     worst = 0.0
     levels = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -139,30 +162,24 @@ def main() -> int:
             config = EnvConfig(joint="prismatic", num_envs=args.num_envs, frame="world", terminate_on_success=False)
             slots = [[s % len(objects)] for s in range(args.num_envs)]
             env = ForceSpaceEnv(objects, config, name, slot_objects=slots, seed=0)
-            plain, null, recorded, sizes = [], [], [], []
-            rows: list = []
+            path = Path(tmp) / f"{name}.mcap"
             try:
-                for r in range(args.rounds):
-                    plain.append(run_env(env, args.steps, r, None, None))
-                    null.append(run_env(env, args.steps, r, NullRecorder(), None))
-                    path = Path(tmp) / f"{name}{r}.mcap"
-                    with McapRecorder(path, {}, viewer_every=args.viewer_every) as rec:
-                        recorded.append(run_env(env, args.steps, r, rec, rows if r == 0 else None))
-                    sizes.append(path.stat().st_size)
+                times, rows = interleaved(env, args.rounds, 0, McapRecorder(path, {}, viewer_every=args.viewer_every))
             finally:
                 env.close()
-            slot_steps = args.steps * args.num_envs
+            slot_steps = len(rows) * args.num_envs  # per segment
+            plain, null, recorded = (np.array(times[k]) for k in ("plain", "null", "mcap"))
             alone = {length: min(replay(rows, args.num_envs, Path(tmp) / "replay.mcap", args.viewer_every, length)
-                                 for _ in range(args.rounds)) / slot_steps for length in (200, 10)}
+                                 for _ in range(5)) / slot_steps for length in (200, 10)}
             if not levels:
                 replay(rows, args.num_envs, Path(tmp) / "levels.mcap", args.viewer_every, 200)
                 levels = compression(Path(tmp) / "levels.mcap", (1, COMPRESSION_LEVEL), slot_steps)
-            overhead = min(recorded) / min(plain) - 1.0
+            overhead = float(np.median(recorded / plain)) - 1.0
             worst = max(worst, overhead)
-            table.add_row(name, str(args.num_envs), f"{slot_steps / min(plain):,.0f}",
-                          f"{slot_steps / min(recorded):,.0f}", f"{overhead:+.1%}",
-                          f"{min(null) / min(plain) - 1.0:+.1%}", f"{alone[200] * 1e6:.2f}",
-                          f"{alone[10] * 1e6:.2f}", f"{sizes[0] / 2**20 / slot_steps * 1000:.3f}")
+            table.add_row(name, str(args.num_envs), f"{slot_steps / np.median(plain):,.0f}",
+                          f"{slot_steps / np.median(recorded):,.0f}", f"{overhead:+.1%}",
+                          f"{float(np.median(null / plain)) - 1.0:+.1%}", f"{alone[200] * 1e6:.2f}",
+                          f"{alone[10] * 1e6:.2f}", f"{path.stat().st_size / 2**20 / (args.rounds * slot_steps) * 1000:.3f}")
     console.print(table)
     for level, seconds, ratio in levels:
         console.print(f"zstd level {level:>2}: {seconds * 1e6:.2f} us per step to compress, {ratio:.3f} of the bytes")
