@@ -29,6 +29,7 @@ from rich.table import Table
 
 from flexbench.backends import BackendError, make_backend
 from flexbench.estimation import EstimationError, estimate_joint
+from flexbench.estimation.fit import IDENTIFIABLE_SNR
 from flexbench.estimation.probe import probe, set_open_fraction, world_directions
 from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
 from flexbench.estimation.truth import angle_deg, estimate_error
@@ -139,10 +140,11 @@ def main() -> int:
             table.add_row(f"{angle} deg x {radius} m", *row)
     console.print(table)
     arcs_ok = sum(c["arc_ok"] for c in cells.values())
-    identifiable = [c for c in cells.values() if c["snr"] >= 50]
+    identifiable = [c for c in cells.values() if c["snr"] >= IDENTIFIABLE_SNR]
     console.print(
         f"all cells: arcs {arcs_ok / (len(cells) * args.trials):.1%}, lines "
-        f"{sum(c['line_ok'] for c in cells.values()) / (len(cells) * args.trials):.1%}; cells with SNR >= 50 "
+        f"{sum(c['line_ok'] for c in cells.values()) / (len(cells) * args.trials):.1%}; "
+        f"cells with SNR >= {IDENTIFIABLE_SNR:g} "
         f"({len(identifiable)} of {len(cells)}): arcs {sum(c['arc_ok'] for c in identifiable) / (len(identifiable) * args.trials):.1%}, "
         f"lines {sum(c['line_ok'] for c in identifiable) / (len(identifiable) * args.trials):.1%}; "
         f"{cpu_per_fit * 1e3:.1f} ms CPU per estimate"
@@ -152,7 +154,8 @@ def main() -> int:
     wrong = [identifiable for right, identifiable in calls if not right]
     console.print(
         f"identifiable calls (JointEstimate.identifiable): {len(flagged)} of {len(calls)}, {np.mean(flagged):.1%} of "
-        f"them right; wrong calls: {len(wrong)}, {1 - np.mean(wrong) if wrong else 1:.1%} of them flagged not identifiable"
+        f"them right; wrong calls: {len(wrong)}, {1 - np.mean(wrong) if wrong else 1:.1%} of them flagged "
+        f"not identifiable"
     )
 
     table = Table(title="2. axis error at 1 mm noise (arcs typed right), deg")

@@ -179,7 +179,8 @@ def main() -> int:
             table.add_row(name, str(args.num_envs), f"{slot_steps / np.median(plain):,.0f}",
                           f"{slot_steps / np.median(recorded):,.0f}", f"{overhead:+.1%}",
                           f"{float(np.median(null / plain)) - 1.0:+.1%}", f"{alone[200] * 1e6:.2f}",
-                          f"{alone[10] * 1e6:.2f}", f"{path.stat().st_size / 2**20 / (args.rounds * slot_steps) * 1000:.3f}")
+                          f"{alone[10] * 1e6:.2f}",
+                          f"{path.stat().st_size / 2**20 / (args.rounds * slot_steps) * 1000:.3f}")
     console.print(table)
     for level, seconds, ratio in levels:
         console.print(f"zstd level {level:>2}: {seconds * 1e6:.2f} us per step to compress, {ratio:.3f} of the bytes")

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from flexbench.estimation import EstimationError, FitConfig, estimate_joint, fit_circle
+from flexbench.estimation.fit import IDENTIFIABLE_SNR
 from flexbench.estimation.synthetic import arc_trajectory, axis_bound_deg, curvature_snr, line_trajectory
 from flexbench.estimation.truth import angle_deg
 from flexbench.objects.model import axis_angle_matrix
@@ -22,7 +23,7 @@ ANGLES_DEG = (10, 20, 45, 90)
 RADII = (0.1, 0.3, 1.0)
 NOISES = (0.0, 0.5e-3, 1e-3, 2e-3)
 TRIALS = 8
-MIN_SNR = 50.0
+MIN_SNR = IDENTIFIABLE_SNR
 
 
 def _identifiable_cells():
@@ -191,7 +192,7 @@ def test_degenerate_inputs_raise_estimation_error(points, message):
 
 
 def test_resolvable_radius_is_where_the_curvature_snr_reaches_the_threshold():
-    from flexbench.estimation.fit import IDENTIFIABLE_SNR, resolvable_radius
+    from flexbench.estimation.fit import resolvable_radius
 
     for angle, radius, noise in ((10, 0.3, 1e-3), (45, 0.1, 2e-3), (90, 1.0, 0.5e-3)):
         clean = arc_trajectory(np.random.default_rng(3), angle, radius, 0.0).clean
@@ -208,7 +209,8 @@ def test_calls_the_data_cannot_make_are_flagged_not_identifiable():
     wrong, flagged = 0, 0
     for angle, radius, noise in ((5, 0.1, 1e-3), (10, 0.1, 2e-3), (10, 0.1, 1e-3), (20, 0.1, 2e-3), (5, 0.3, 2e-3)):
         for _ in range(12):
-            for traj in (arc_trajectory(rng, angle, radius, noise), line_trajectory(rng, np.radians(angle) * radius, noise)):
+            arc = arc_trajectory(rng, angle, radius, noise)
+            for traj in (arc, line_trajectory(rng, np.radians(angle) * radius, noise)):
                 est = estimate_joint(traj.points)
                 if est.joint_type != traj.joint_type:
                     wrong += 1

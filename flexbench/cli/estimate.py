@@ -102,7 +102,8 @@ def _emit(report: dict, as_json: bool, console) -> None:
         highlight=False,
     )
     note = "" if est["identifiable"] else " [yellow]not identifiable: probe further[/]"
-    console.print(f"  resolves  hinges up to {est['resolvable_radius_m']:.3g} m radius from a slide{note}", highlight=False)
+    console.print(f"  resolves  hinges up to {est['resolvable_radius_m']:.3g} m radius from a slide{note}",
+                  highlight=False)
     verdict = "[green]type right[/]" if err["type_correct"] else "[red]type WRONG[/]"
     extra = ""
     if err["origin_error_m"] is not None:

@@ -106,7 +106,8 @@ class JointEstimate:
     axis) for a revolute joint, the first inlier point projected on the line for a prismatic one. `radius` is NaN
     for a prismatic joint. `log_likelihood_ratio` = ln L_circle - ln L_line; `bic_margin` = BIC_line - BIC_circle
     (positive: revolute). `resolvable_radius` (m): the largest hinge radius this trajectory tells from a slide;
-    `identifiable`: the call is one the data can make (module docstring). Standard deviations: axis direction (deg), axis position at the origin (m), radius (m)."""
+    `identifiable`: the call is one the data can make (module docstring). Standard deviations: axis direction
+    (deg), axis position at the origin (m), radius (m)."""
 
     joint_type: FlexJointType
     axis: np.ndarray

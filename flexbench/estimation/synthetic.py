@@ -70,8 +70,9 @@ def line_trajectory(
 
 def curvature_snr(clean: np.ndarray, noise: float) -> float:
     """sum(d^2) / noise^2, d the distances of the noise-free points from their best-fitting line: the
-    non-centrality of the line-versus-circle likelihood-ratio test. Below ~40 no estimator tells an arc from a
-    line reliably (2 ln L ratio ~ noncentral chi-square(2, snr) against a BIC threshold of 2 ln 2T)."""
+    non-centrality of the line-versus-circle likelihood-ratio test. Below about IDENTIFIABLE_SNR (50, in
+    flexbench.estimation.fit) no estimator tells an arc from a line reliably (2 ln L ratio ~ noncentral
+    chi-square(2, snr) against a BIC threshold of 2 ln 2T)."""
     x = clean - clean.mean(axis=0)
     u = np.linalg.svd(x, full_matrices=False)[2][0]
     d2 = ((x - np.outer(x @ u, u)) ** 2).sum()

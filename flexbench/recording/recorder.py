@@ -51,9 +51,10 @@ from flexbench.recording.writer import McapWriter, MessageBlock
 EPISODE_GAP_NS = 1_000_000_000
 CHUNK_TARGET_BYTES = 4 * 2**20
 VIEWER_BATCH_STEPS = 1024  # viewer messages are encoded and written for this many shown steps at a time
-# Default viewer rate: /tf and force arrows every 4th control step (5 Hz of the 20 Hz control). Encoding them every
-# step costs ~4.5x the rest of the recorder (measured by benchmarks/recording.py: 5.8 vs 1.3 us per step), which
-# would break the 10 % recording budget on MuJoCo; the full per-step record on /flexbench/step is always 20 Hz.
+# Default viewer rate: /tf and force arrows every 4th control step (5 Hz of the 20 Hz control). A shown step costs
+# about 2 us inside an env loop (both messages, encoded and compressed; about 0.5 us per control step at this rate,
+# against about 1 us for the rest of the recorder), so showing every step would triple the recorder's cost; the full
+# per-step record on /flexbench/step is always 20 Hz.
 VIEWER_EVERY = 4
 _VIEWER_FIELDS = ("log_time", "publish_time", "step", "link_pose", "force", "point")
 _INITIAL_CAPACITY = 256  # staged control steps
@@ -100,7 +101,8 @@ class McapRecorder:
     """Record batched force-space episodes to `path` (see the module docstring for the file layout).
 
     Call `log_step` once per control step with every instance's row; rows whose instance has no open episode are
-    ignored. `end_episodes` writes and flushes the episodes that ended in a step. Use as a context manager or call `close()` in a finally.
+    ignored. `end_episodes` writes and flushes the episodes that ended in a step. Use as a context manager or
+    call `close()` in a finally.
     """
 
     def __init__(self, path: str | Path, run_meta: dict, attachments: dict[str, bytes] | None = None,
@@ -136,7 +138,7 @@ class McapRecorder:
         self._initial_bytes = self._initial.view(np.uint8).reshape(0, self._initial.itemsize)
         self._has_initial = np.zeros(0, dtype=bool)
         self._set_rows(0)
-        self._range = np.arange(_INITIAL_CAPACITY, dtype=np.uint32)
+        self._range = np.zeros(0, dtype=np.uint32)
         self._open_ids = np.zeros(0, dtype=np.int64)
         self._open_ids_stale = False  # _open changed since _open_ids was sorted
         self._next_start_ns = 0
@@ -265,7 +267,7 @@ class McapRecorder:
         if not self._open:
             self._k = 0
         if self.viewer_every and len(records):
-            # steps 0, k, 2k, ... of each episode
+            # steps 0, k, 2k, ... of each episode (one episode: a plain slice, the common case and cheaper)
             shown = slice(None, None, self.viewer_every) if len(ids) == 1 else records["step"] % self.viewer_every == 0
             self._viewer_pending.append(records.view(np.uint8).reshape(len(records), -1)[shown])
             self._viewer_pending_steps += len(self._viewer_pending[-1])
