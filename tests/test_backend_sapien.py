@@ -74,6 +74,17 @@ def generalized_force(obj: ArticulatedObject, force_local: np.ndarray) -> float:
     return float(np.cross(obj.handle_points[0], force_local) @ j.axis)  # the axis passes through the link origin
 
 
+def pushed_trajectory(backend: SapienBackend, obj: ArticulatedObject, force_local: np.ndarray,
+                      steps: int) -> np.ndarray:
+    """Joint positions (steps, N) while `push` holds `force_local` for `steps` control steps."""
+    q = np.zeros((steps, backend.num_instances))
+    for k in range(steps):
+        push(backend, obj, force_local)
+        backend.step()
+        q[k] = backend.joint_positions()
+    return q
+
+
 def built(objects, poses, config: SimConfig = SimConfig()) -> SapienBackend:
     backend = SapienBackend(config)
     backend.build(objects, np.asarray(poses, float))
@@ -101,11 +112,7 @@ def test_constant_force_matches_analytic_solution(joint_type, physics):
     lever = np.array([1.0, 0.0, 0.0]) if joint_type == "prismatic" else np.array([-1.0, 0.0, 0.0])
     force_local = lever * tau / generalized_force(obj, lever)
     backend = built([obj, obj], [[0.0, 0.0, 0.0, 0.0], [1.0, -2.0, 0.5, 2.1]])
-    q = np.zeros((steps, 2))
-    for k in range(steps):
-        push(backend, obj, force_local)
-        backend.step()
-        q[k] = backend.joint_positions()
+    q = pushed_trajectory(backend, obj, force_local, steps)
     expected = analytic_q(lo, tau, inertia, damping, dt * np.arange(1, steps + 1))
     error = np.abs(q - expected[:, None]) / (hi - lo)
     assert error.max() < 0.001, error.max()
@@ -129,11 +136,7 @@ def test_real_and_generated_objects_match_analytic_solution(source, tmp_path):
     tau = 0.7 * (hi - lo) * damping / (steps * dt - inertia / damping)
     force_local = obj.handle_normal * tau / generalized_force(obj, obj.handle_normal)
     backend = built([obj, obj], [[0.0, 0.0, 0.0, 0.0], [2.0, 1.0, 0.0, -1.2]])
-    q = np.zeros((steps, 2))
-    for k in range(steps):
-        push(backend, obj, force_local)
-        backend.step()
-        q[k] = backend.joint_positions()
+    q = pushed_trajectory(backend, obj, force_local, steps)
     expected = analytic_q(lo, tau, inertia, damping, dt * np.arange(1, steps + 1))
     assert np.abs(q - expected[:, None]).max() / (hi - lo) < 0.001
 
