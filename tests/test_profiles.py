@@ -267,4 +267,7 @@ def test_randomization_strength_moves_draws_from_matched_to_the_full_ranges():
     np.testing.assert_allclose(half["moving_mass"], 1.0 + 0.5 * (full["moving_mass"] - 1.0))
     assert 0.3 < half["latency_steps"].mean() / full["latency_steps"].mean() < 0.7
     assert TrainConfig(env=EnvConfig(profile="randomized")).resolved().curriculum.strengths == (0.0, 0.5, 1.0)
-    assert TrainConfig(env=EnvConfig(joint="revolute", profile="randomized")).resolved().curriculum.strengths == ()
+    revolute = TrainConfig(env=EnvConfig(joint="revolute", profile="randomized")).resolved().curriculum
+    assert revolute.strengths[0] == 0.0 and revolute.strengths[-1] == 1.0
+    assert len(revolute.strengths) == len(revolute.stages)
+    assert TrainConfig(env=EnvConfig(joint="revolute")).resolved().curriculum.strengths == ()

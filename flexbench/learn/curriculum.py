@@ -24,11 +24,14 @@ REVOLUTE_STAGES: tuple[tuple[float, float], ...] = (
     (-math.pi, math.pi),
 )
 FULL_YAW: tuple[tuple[float, float], ...] = ((-math.pi, math.pi),)
-# Under randomized physics a prismatic run first learns at matched physics, then at half and full randomization
-# strength (flexbench.profiles.EpisodePhysics.strength): Coulomb friction makes small pushes move nothing, and a
-# policy that starts from there rarely finds the opening direction.
+# Under randomized physics a run first learns at matched physics, then at half and full randomization strength
+# (flexbench.profiles.EpisodePhysics.strength): Coulomb friction makes small pushes move nothing, and a policy that
+# starts from there rarely finds the opening direction. A prismatic run does so at full yaw; a revolute run ramps
+# the strength over its first yaw stages (its first stage at full strength took 33k of a run's 54k env steps on
+# MuJoCo, and a PyBullet seed stayed there past the leaderboard's 120 s cap).
 RANDOMIZED_PRISMATIC_STAGES = FULL_YAW * 3
 RANDOMIZED_PRISMATIC_STRENGTHS = (0.0, 0.5, 1.0)
+RANDOMIZED_REVOLUTE_STRENGTHS = (0.0, 0.5, 1.0, 1.0, 1.0)  # per REVOLUTE_STAGES stage
 
 
 @dataclass

@@ -23,7 +23,7 @@ import torch
 
 from flexbench.envs.force_space import ACTION_DIM, STATE_DIM, EnvConfig, ForceSpaceEnv
 from flexbench.learn.curriculum import (FULL_YAW, RANDOMIZED_PRISMATIC_STAGES, RANDOMIZED_PRISMATIC_STRENGTHS,
-                                        REVOLUTE_STAGES, Curriculum, CurriculumConfig)
+                                        RANDOMIZED_REVOLUTE_STRENGTHS, REVOLUTE_STAGES, Curriculum, CurriculumConfig)
 from flexbench.profiles import load_profile
 from flexbench.learn.ppo import PPOConfig, PPOLearner
 from flexbench.learn.td3 import TD3, TD3Config
@@ -70,13 +70,16 @@ class TrainConfig:
     td3: TD3Config = field(default_factory=TD3Config)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     curriculum: CurriculumConfig | None = None  # None: the joint's default (revolute yaw stages; prismatic: full
-    # yaw, in three randomization-strength stages under a randomized profile)
+    # yaw; under a randomized profile both ramp the randomization strength over their stages)
 
     def resolved(self) -> TrainConfig:
         """A copy with the curriculum filled in from the joint type."""
         cfg = dataclasses.replace(self)
-        if cfg.curriculum is None and cfg.env.joint == "prismatic" and load_profile(cfg.env.profile).randomized:
+        randomized = load_profile(cfg.env.profile).randomized
+        if cfg.curriculum is None and cfg.env.joint == "prismatic" and randomized:
             cfg.curriculum = CurriculumConfig(stages=RANDOMIZED_PRISMATIC_STAGES, strengths=RANDOMIZED_PRISMATIC_STRENGTHS)
+        elif cfg.curriculum is None and randomized:
+            cfg.curriculum = CurriculumConfig(stages=REVOLUTE_STAGES, strengths=RANDOMIZED_REVOLUTE_STRENGTHS)
         elif cfg.curriculum is None:
             stages = REVOLUTE_STAGES if cfg.env.joint == "revolute" else FULL_YAW
             cfg.curriculum = CurriculumConfig(stages=stages)
