@@ -90,3 +90,12 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     q = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def pose_in_frame(frames: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Poses (..., 7) expressed in the frames (..., 7) (both world poses): inverse(frame) * pose."""
+    frames, poses = np.asarray(frames, dtype=np.float64), np.asarray(poses, dtype=np.float64)
+    conj = frames[..., 3:7] * np.array([1.0, -1.0, -1.0, -1.0])
+    w1, v1, w2, v2 = conj[..., :1], conj[..., 1:], poses[..., 3:4], poses[..., 4:7]
+    quat = np.concatenate([w1 * w2 - (v1 * v2).sum(axis=-1, keepdims=True), w1 * v2 + w2 * v1 + cross(v1, v2)], axis=-1)
+    return np.concatenate([quat_rotate(conj, poses[..., :3] - frames[..., :3]), quat], axis=-1)

@@ -11,6 +11,7 @@ from flexbench.backends import make_backend
 from flexbench.backends.errors import BackendError
 from flexbench.backends.scene import ObjectPlacement, RobotPlacement, SceneSpec
 from flexbench.backends.testing import contact_object
+from flexbench.backends.testing_robots import robot_scene
 from flexbench.cli.main import app
 from flexbench.robots import ROBOTS, RobotError, robot
 from flexbench.robots.check import DYNAMICS_TOLERANCE, FK_TOLERANCE_DEG, FK_TOLERANCE_M, agreement, make_robot_scene
@@ -131,3 +132,21 @@ def test_robots_cli_lists_checks_and_rejects_bad_input() -> None:
                                   "20", "--targets", "2"], terminal_width=200)
     assert checked.exit_code == 0, checked.output
     assert "agreement with mujoco" in checked.output and "OSC tracking" in checked.output and "gripper" in checked.output
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_attach_needs_an_object_and_names_bad_arms(backend: str) -> None:
+    arms_only = make_robot_scene(backend, "panda", np.zeros((1, 4)))
+    with pytest.raises(BackendError, match="no object link to weld an arm to"):
+        arms_only.robots.attach([0])
+    arms_only.close()
+    scene = robot_scene(backend)
+    v = scene.robots
+    with pytest.raises(BackendError, match=r"arm indices \[2\] out of range for 2 arms"):
+        v.attach([2])
+    v.attach([1, 1])
+    v.attach([1])  # welded already: kept, not doubled
+    assert v.attached().tolist() == [False, True]
+    v.detach([0, 1])
+    assert not v.attached().any()
+    scene.close()

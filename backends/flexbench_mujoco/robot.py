@@ -4,6 +4,8 @@ Each arm i is `robot_spec` (robosuite's model, actuators removed, passive joint 
 prefix `arm{i}/` at its base pose. Robot collision geoms get the scene's robot bits (flexbench_mujoco.scene:
 contype = the object bit, conaffinity = the robot bit), so they touch objects but never the robot itself or
 another arm. The Robotiq 2F-85's linkage is the exporter's joint coupling (flexbench_mujoco.robot_export).
+In a scene with objects each arm has an inactive weld equality `arm{i}/weld` (TCP body to its instance's target
+link, compiled by flexbench_mujoco.scene); attach writes the current relative pose into its eq_data and activates it.
 
 Step path (per substep): `mj_step1` (kinematics, inertia, bias), `sync` reads, for all N arms at once, J (from
 the hinge axes and anchors `mj_kinematics` left in `xaxis` / `xanchor`: column j is [a_j x (p - anchor_j); a_j],
@@ -23,7 +25,7 @@ import numpy as np
 from flexbench.backends.base import Backend, SimConfig
 from flexbench.backends.errors import BackendError
 from flexbench.backends.robot_view import RobotScene, RobotView, robot_placements
-from flexbench.geometry import yaw_quat
+from flexbench.geometry import pose_in_frame, yaw_quat
 from flexbench.robots import RobotDescription
 from flexbench_mujoco.robot_export import mjcf_name, robot_spec
 
@@ -48,6 +50,11 @@ def attach_robots(spec: mujoco.MjSpec, desc: RobotDescription, poses: np.ndarray
         spec.attach(child.copy(), prefix=arm_prefix(i), frame=frame)
         prefixes.append(arm_prefix(i))
     return prefixes
+
+
+def weld_name(k: int) -> str:
+    """The equality that welds arm k's TCP to its instance's target link (off until `attach`)."""
+    return f"{arm_prefix(k)}weld"
 
 
 def attach_scene_robots(spec: mujoco.MjSpec, robots: tuple) -> None:
@@ -130,6 +137,10 @@ class MujocoRobotView(RobotView):
         self._robot_bodies = {int(b) for bodies in subtrees(model, np.array(arm_roots)) for b in bodies}
         self._contact_force = np.zeros((self.num_arms, 3))
         self._wrench = np.zeros(6)
+        # The welds flexbench_mujoco.scene compiled into a scene with objects (inactive until attach).
+        self._weld = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(k))
+                               for k in range(self.num_arms)], dtype=np.int64)
+        self.weldable = bool(len(self._weld)) and bool((self._weld >= 0).all())
 
     def _sync(self) -> None:
         d = self.data
@@ -163,6 +174,19 @@ class MujocoRobotView(RobotView):
         d.qvel[self._grip_dadr[arms]] = 0.0
         d.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(self.model, d)
+
+    def _attach(self, arms: np.ndarray) -> None:
+        # weld eq_data: anchor (3, on body2, zero: its origin), body2's pose in body1's frame (pos, quat), torquescale
+        m, d, eq = self.model, self.data, self._weld[arms]
+        hand, link = m.eq_obj1id[eq], m.eq_obj2id[eq]
+        frames = np.concatenate([d.xpos[hand], d.xquat[hand]], axis=1)
+        m.eq_data[eq, :3] = 0.0
+        m.eq_data[eq, 3:10] = pose_in_frame(frames, np.concatenate([d.xpos[link], d.xquat[link]], axis=1))
+        m.eq_data[eq, 10] = 1.0
+        d.eq_active[eq] = 1
+
+    def _detach(self, arms: np.ndarray) -> None:
+        self.data.eq_active[self._weld[arms]] = 0
 
     def finger_contact_forces(self) -> np.ndarray:
         m, d = self.model, self.data

@@ -46,11 +46,13 @@ import numpy as np
 
 from flexbench.backends.articulation import articulation_links, native_urdf
 from flexbench.backends.base import Backend, BackendError, SimConfig
+from flexbench.backends.robot_view import robot_placements
 from flexbench.backends.scene import ProbeBody, SceneSpec
 from flexbench.geometry import yaw_quat
 from flexbench.objects.decomposition import convex_pieces
 from flexbench.objects.model import ArticulatedObject, SimModel, joint_motion
-from flexbench_mujoco.robot import attach_scene_robots
+from flexbench_mujoco.robot import arm_prefix, attach_scene_robots, weld_name
+from flexbench_mujoco.robot_export import mjcf_name
 
 OBJECT_CONAFFINITY = 1 << Backend.OBJECT_COLLISION_GROUP
 ROBOT_CONAFFINITY = 1 << Backend.ROBOT_COLLISION_GROUP
@@ -230,6 +232,20 @@ class SceneBuilder:
         body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE if sphere else mujoco.mjtGeom.mjGEOM_BOX, size=half.tolist(),
                       contype=OBJECT_CONAFFINITY, conaffinity=ROBOT_CONAFFINITY)
 
+    def add_welds(self) -> None:
+        """One inactive weld per arm, its TCP body to its instance's target-link body, that the robot view's
+        attach switches on (MuJoCo takes equalities at compile time only); as stiff as the contacts: solref
+        (2 timestep, 1), and the joint limits' solimp."""
+        placed = robot_placements(self.scene.robots)
+        if placed is None:
+            return
+        desc, instances, _ = placed
+        tcp = mjcf_name(desc, desc.ee_link)
+        for k, i in enumerate(instances.tolist()):
+            self.mj.add_equality(name=weld_name(k), type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                                 name1=arm_prefix(k) + tcp, name2=f"i{i}/{self.scene.objects[i].object.target_link}",
+                                 active=0, solref=self.contact_solref, solimp=list(LIMIT_SOLIMP))
+
     def compile(self) -> mujoco.MjModel:
         try:
             return self.mj.compile()
@@ -277,6 +293,7 @@ def build_model(spec: SceneSpec, config: SimConfig) -> tuple[mujoco.MjModel, Sce
     for k, probe in enumerate(spec.probes):
         builder.add_probe(k, probe)
     attach_scene_robots(builder.mj, spec.robots)  # after the objects: their qpos / dof addresses stay regular
+    builder.add_welds()
     model = builder.compile()
     return model, scene_index(model, spec, builder)
 

@@ -129,7 +129,8 @@ class PybulletBackend(Backend):
                             for probe in spec.probes]
         self._contact_on = spec.contact_enabled
         with quiet_c_output():
-            self.robots = scene_robot_view(client, spec.robots, [m.contact_friction for m in models])
+            self.robots = scene_robot_view(client, spec.robots, [m.contact_friction for m in models],
+                                           [(b.id, b.target) for b in bodies])
         self._whole_objects = spec.mode != "reduced"
         self._allocate(models, bodies)
         if self._whole_objects:

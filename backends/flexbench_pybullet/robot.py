@@ -8,6 +8,8 @@ Choices (each differs from a PyBullet default):
   themselves or another arm.
 - The Robotiq 2F-85's coupled linkage (URDF `<mimic>`, which PyBullet ignores) is one `JOINT_GEAR` constraint
   per coupled joint, relating its velocity to the driven joint's.
+- attach is a `JOINT_FIXED` constraint from the TCP link to the instance's target link (frames in each link's COM
+  frame), maxForce WELD_MAX_FORCE; detach removes it.
 - Reads per arm: `getJointStates`, `getLinkState` (URDF link frame: entries 4 and 5), `calculateJacobian` (its
   local position is in the link's inertial frame, its answer in the base frame), `calculateMassMatrix`, and
   `calculateInverseDynamics(q, qd, 0)` as the bias forces; q runs over every movable joint, fingers included.
@@ -28,6 +30,7 @@ from flexbench_pybullet.quiet import pybullet, quiet_c_output
 from flexbench_pybullet.scene import OBJECT_GROUP, ROBOT_GROUP, set_contact_friction, yaw_quat_xyzw
 
 GEAR_MAX_FORCE = 1.0e4  # N m: the gear constraints hold the linkage whatever the drive does
+WELD_MAX_FORCE = 1.0e5  # N: an attach weld holds whatever the arm's motors (at most a few hundred N) pull
 
 
 def load_arm(client: int, desc: RobotDescription, pose: np.ndarray, pair_friction: float | None = None) -> int:
@@ -67,15 +70,17 @@ def joint_index(client: int, body: int) -> dict[str, int]:
     return index
 
 
-def scene_robot_view(client: int, robots: tuple, pair_friction: list[float]) -> PybulletRobotView | None:
+def scene_robot_view(client: int, robots: tuple, pair_friction: list[float],
+                     weld_targets: list[tuple[int, int]]) -> PybulletRobotView | None:
     """The arms of a SceneSpec's `robots` loaded into `client` at home (arm k carries the side friction of its
-    instance's pair coefficient `pair_friction[instance]`); None without robots."""
+    instance's pair coefficient `pair_friction[instance]`, and welds on attach to the (body, link) target link
+    `weld_targets[instance]`); None without robots."""
     placed = robot_placements(robots)
     if placed is None:
         return None
     desc, instances, poses = placed
     bodies = [load_arm(client, desc, pose, pair_friction[i]) for i, pose in zip(instances, poses)]
-    view = PybulletRobotView(client, bodies, desc, instances)
+    view = PybulletRobotView(client, bodies, desc, instances, [weld_targets[i] for i in instances])
     view.reset_home()
     return view
 
@@ -83,9 +88,13 @@ def scene_robot_view(client: int, robots: tuple, pair_friction: list[float]) -> 
 class PybulletRobotView(RobotView):
     """The arms (one multibody each) of one PyBullet client, joints mapped by name."""
 
-    def __init__(self, client: int, bodies: list[int], desc: RobotDescription, instances: np.ndarray) -> None:
+    def __init__(self, client: int, bodies: list[int], desc: RobotDescription, instances: np.ndarray,
+                 weld_targets: list[tuple[int, int]] | None = None) -> None:
         super().__init__(desc, instances)
         self.client, self.bodies = client, bodies
+        self._weld_targets = weld_targets or []  # per arm: the (body, link) its TCP welds to on attach
+        self.weldable = bool(self._weld_targets)
+        self._welds = [-1] * self.num_arms  # per arm: its weld constraint id while attached
         index = joint_index(client, bodies[0])
         self._arm = [index[n] for n in desc.arm_joint_names]
         self._grip = [index[n] for n in desc.gripper.joint_names]
@@ -154,6 +163,25 @@ class PybulletRobotView(RobotView):
                 pybullet.resetJointState(body, j, float(value), float(speed), physicsClientId=self.client)
             for j, value in zip(self._grip, gripper_q[k]):
                 pybullet.resetJointState(body, j, float(value), 0.0, physicsClientId=self.client)
+
+    def _attach(self, arms: np.ndarray) -> None:
+        # a JOINT_FIXED constraint; its frames are relative to each link's centre-of-mass frame (getLinkState's
+        # entries 0 and 1): the parent's is that frame itself, the child's the hand's COM frame seen from the link's
+        c = self.client
+        for arm in arms.tolist():
+            body, link = self._weld_targets[arm]
+            hand = pybullet.getLinkState(self.bodies[arm], self._ee, computeForwardKinematics=True, physicsClientId=c)
+            part = pybullet.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=c)
+            position, orientation = pybullet.multiplyTransforms(*pybullet.invertTransform(*part[:2]), *hand[:2])
+            weld = pybullet.createConstraint(self.bodies[arm], self._ee, body, link, pybullet.JOINT_FIXED, [0, 0, 0],
+                                             [0, 0, 0], position, [0, 0, 0, 1], orientation, physicsClientId=c)
+            pybullet.changeConstraint(weld, maxForce=WELD_MAX_FORCE, physicsClientId=c)
+            self._welds[arm] = weld
+
+    def _detach(self, arms: np.ndarray) -> None:
+        for arm in arms.tolist():
+            pybullet.removeConstraint(self._welds[arm], physicsClientId=self.client)
+            self._welds[arm] = -1
 
     def finger_contact_forces(self) -> np.ndarray:
         self._contact_force.fill(0.0)

@@ -98,7 +98,8 @@ class SapienBackend(Backend):
         self._point_forces = self._whole_objects and any(  # see the module docstring
             free_joint_above_target(obj, spec.other_joints) for obj in objects)
         self._pushes: list[tuple[physx.PhysxArticulationLinkComponent, np.ndarray, np.ndarray]] = []
-        self.robots = scene_robot_view(self.scene, spec.robots, contact, [m.contact_friction for m in per_instance])
+        self.robots = scene_robot_view(self.scene, spec.robots, contact, [m.contact_friction for m in per_instance],
+                                       self._links)
 
         # Joint geometry in each base frame, for the generalized force of a world force at a world point.
         self._revolute = np.array([m.joint_type == "revolute" for m in per_instance])

@@ -8,6 +8,8 @@ Choices (each differs from a SAPIEN / PhysX default):
   objects but never itself or another arm.
 - The Robotiq 2F-85's coupled linkage comes from the URDF's `<mimic>` tags, which SAPIEN's loader builds as
   PhysX fixed tendons (stiffness 1e5).
+- attach is a PhysX D6 joint (`scene.create_drive`) from the TCP link to the instance's target link: linear axes
+  locked, rotation held by a stiff slerp drive (WELD_SLERP); detach removes the component.
 - Joints are mapped by name: SAPIEN orders the Robotiq arms' active joints differently from MuJoCo.
 - Reads per arm: `get_qpos`/`get_qvel`, the TCP link's pose; from the articulation's Pinocchio model the local
   Jacobian `compute_single_link_local_jacobian` (body frame [v; w], rotated into the world here) and the mass
@@ -36,6 +38,12 @@ from flexbench_sapien.scene import (
     sapien,
 )
 
+# N m/rad and N m s/rad of the attach weld's rotation drive: SAPIEN 3.0.3 locks a PhysX D6 joint's linear axes
+# (a (0, 0) limit) but not its angular ones (its twist and cone limits left 0.64 deg under a 42 N pull); this
+# implicit drive held 1e-4 deg (1e6: 8e-3 deg).
+WELD_SLERP = (1.0e8, 1.0e4)
+
+
 def load_arm(scene: sapien.Scene, desc: RobotDescription, pose: np.ndarray, contact: bool = True,
              pair_friction: float | None = None) -> physx.PhysxArticulation:
     """One fixed-root arm at base pose (x, y, z, yaw), PhysX defaults overridden, the robot collision groups; with
@@ -59,16 +67,17 @@ def load_arm(scene: sapien.Scene, desc: RobotDescription, pose: np.ndarray, cont
     return art
 
 
-def scene_robot_view(scene: sapien.Scene, robots: tuple, contact: bool,
-                     pair_friction: list[float]) -> SapienRobotView | None:
+def scene_robot_view(scene: sapien.Scene, robots: tuple, contact: bool, pair_friction: list[float],
+                     weld_targets: list[physx.PhysxArticulationLinkComponent]) -> SapienRobotView | None:
     """The arms of a SceneSpec's `robots` loaded into `scene` at home (arm k's shapes carry its instance's pair
-    friction `pair_friction[instance]`); None without robots."""
+    friction `pair_friction[instance]`, and its TCP welds on attach to the target link `weld_targets[instance]`);
+    None without robots."""
     placed = robot_placements(robots)
     if placed is None:
         return None
     desc, instances, poses = placed
     arts = [load_arm(scene, desc, pose, contact, pair_friction[i]) for i, pose in zip(instances, poses)]
-    view = SapienRobotView(scene, arts, desc, instances)
+    view = SapienRobotView(scene, arts, desc, instances, [weld_targets[i] for i in instances])
     view.reset_home()
     return view
 
@@ -77,9 +86,12 @@ class SapienRobotView(RobotView):
     """The arms (one articulation each) of one SAPIEN scene, joints mapped by name."""
 
     def __init__(self, scene: sapien.Scene, arts: list[physx.PhysxArticulation], desc: RobotDescription,
-                 instances: np.ndarray) -> None:
+                 instances: np.ndarray, weld_targets: list[physx.PhysxArticulationLinkComponent] | None = None) -> None:
         super().__init__(desc, instances)
         self.scene, self.arts = scene, arts
+        self._weld_targets = weld_targets or []  # per arm: the link its TCP welds to on attach
+        self.weldable = bool(self._weld_targets)
+        self._welds: list[physx.PhysxDriveComponent | None] = [None] * self.num_arms  # per arm, while attached
         names = [j.name for j in arts[0].active_joints]
         self._arm_col = np.array([names.index(n) for n in desc.arm_joint_names])
         self._grip_col = np.array([names.index(n) for n in desc.gripper.joint_names])
@@ -138,6 +150,20 @@ class SapienRobotView(RobotView):
             qvel[self._arm_col] = qd[k]
             art.set_qpos(qpos)
             art.set_qvel(qvel)
+
+    def _attach(self, arms: np.ndarray) -> None:
+        for arm in arms.tolist():
+            hand, link = self._ee_links[arm], self._weld_targets[arm]
+            weld = self.scene.create_drive(hand, sapien.Pose(), link, link.entity_pose.inv() * hand.entity_pose)
+            for lock in (weld.set_limit_x, weld.set_limit_y, weld.set_limit_z):
+                lock(0.0, 0.0)  # a (0, 0) limit locks the axis
+            weld.set_drive_property_slerp(*WELD_SLERP)
+            self._welds[arm] = weld
+
+    def _detach(self, arms: np.ndarray) -> None:
+        for arm in arms.tolist():
+            weld, self._welds[arm] = self._welds[arm], None
+            weld.entity.remove_component(weld)
 
     def finger_contact_forces(self) -> np.ndarray:
         self._contact_force.fill(0.0)

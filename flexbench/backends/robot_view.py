@@ -12,6 +12,9 @@ A backend that builds robots exposes `backend.robots`, a `RobotView`. Convention
   cannot all be expressed in URDF and PyBullet; see the MuJoCo exporter).
 - The gripper is driven by one PD law computed here (the same on every backend): each driven joint is pulled to
   open + closure x (closed - open) with the description's kp and kd, its effort clipped to the force limit.
+- `attach(arms)` welds each arm's TCP frame to the target link of its instance's object at their current relative
+  pose (a backend constraint, stiff to well under 1 mm and 1 deg), `detach(arms)` removes it; only a scene with
+  objects (`weldable`) can weld.
 
 Stepping: the backend calls `sync()` before each substep's controller callback (the reads are then current)
 and `actuate()` after it, which writes the held arm torques and the gripper drive into the simulator.
@@ -73,6 +76,8 @@ class RobotView(ABC):
         self._gripper_damping = np.zeros((n, len(self._driven)))
         self._force_limit = np.full((n, 1), gripper.force_limit)
         self._gripper_tau = np.zeros((n, len(self._driven)))
+        self._welded = np.zeros(n, dtype=bool)  # arms welded to their object's target link (attach)
+        self.weldable = False  # set by a backend whose scene has a target link per arm
 
     @property
     def num_arms(self) -> int:
@@ -160,9 +165,7 @@ class RobotView(ABC):
                         gripper_q: np.ndarray | None = None) -> None:
         """Reset arms `arms` (indices into the view) to arm joint positions q (len, dof), velocities qd (default
         0) and gripper joint positions (default: unchanged; gripper velocities are zeroed); reads are refreshed."""
-        arms = np.atleast_1d(np.asarray(arms, dtype=np.int64))
-        if arms.size and (arms.min() < 0 or arms.max() >= self.num_arms):
-            raise BackendError(f"arm indices {arms.tolist()} out of range for {self.num_arms} arms")
+        arms = self._arm_indices(arms)
         dof, g = self.description.dof, len(self.description.gripper.joints)
         q = np.asarray(q, dtype=np.float64).reshape(len(arms), dof)
         qd = np.zeros_like(q) if qd is None else np.asarray(qd, dtype=np.float64).reshape(len(arms), dof)
@@ -174,6 +177,33 @@ class RobotView(ABC):
             raise BackendError("robot joint state contains NaN or infinite values")
         self._set_state(arms, q, qd, gq)
         self.sync()
+
+    def attach(self, arms: np.ndarray) -> None:
+        """Weld each of arms `arms` (indices into the view) TCP-rigidly to the target link of its instance's object
+        at their current relative pose (the executor's `--grasp attach`: control without grasping), until
+        `detach`; arms already welded keep their weld. Raises BackendError in a scene without objects."""
+        arms = np.unique(self._arm_indices(arms))
+        if not self.weldable:
+            raise BackendError("attach: this scene has no object link to weld an arm to (arms only)")
+        self._attach(arms[~self._welded[arms]])
+        self._welded[arms] = True
+
+    def detach(self, arms: np.ndarray) -> None:
+        """Release the welds of arms `arms` (indices into the view); an arm without one is left as it is."""
+        arms = np.unique(self._arm_indices(arms))
+        self._detach(arms[self._welded[arms]])
+        self._welded[arms] = False
+
+    def attached(self) -> np.ndarray:
+        """Which arms (N,) are welded to their object's target link."""
+        return self._welded.copy()
+
+    def _arm_indices(self, arms: np.ndarray) -> np.ndarray:
+        """`arms` as int64 indices into the view; BackendError naming them when out of range."""
+        arms = np.atleast_1d(np.asarray(arms, dtype=np.int64))
+        if arms.size and (arms.min() < 0 or arms.max() >= self.num_arms):
+            raise BackendError(f"arm indices {arms.tolist()} out of range for {self.num_arms} arms")
+        return arms
 
     def reset_home(self) -> None:
         """Every arm at rest in the description's home configuration with its gripper open."""
@@ -206,6 +236,14 @@ class RobotView(ABC):
 
     @abstractmethod
     def _set_state(self, arms: np.ndarray, q: np.ndarray, qd: np.ndarray, gripper_q: np.ndarray) -> None: ...
+
+    @abstractmethod
+    def _attach(self, arms: np.ndarray) -> None:
+        """Weld arms `arms` (not welded yet) to their instances' target links at the current relative pose."""
+
+    @abstractmethod
+    def _detach(self, arms: np.ndarray) -> None:
+        """Remove the welds of arms `arms` (all welded)."""
 
 
 class RobotScene(ABC):

@@ -14,6 +14,8 @@ from flexbench.backends.base import Backend, SimConfig
 from flexbench.backends.scene import ObjectPlacement, RobotPlacement, SceneSpec
 from flexbench.backends.conformance import Suite, check, contact_object
 from flexbench.control import OSC, OSCConfig
+from flexbench.control.osc import rotation_angle
+from flexbench.geometry import pose_in_frame
 from flexbench.robots.check import REFERENCE_BACKEND, agreement
 
 # A Panda facing the drawer's front face (local x = 0.65 m, z 0.55-0.65 m) with its home TCP 5 cm in front of it.
@@ -76,6 +78,50 @@ def check_robot_push_is_felt_by_object_and_fingers(suite: Suite) -> str | None:
             f"fingers {on_fingers.tolist()} N vs object {on_object.tolist()} N: the forces should be opposite")
         assert not backend.contact_forces()[1].any() and not v.finger_contact_forces()[1].any()
         return f"push {on_object[0]:.1f} N on the drawer, {on_fingers[0]:.1f} N on the gripper"
+    finally:
+        backend.close()
+
+
+def weld_load(v) -> np.ndarray:
+    """|force| (N,) the arms' hands feel from outside, from the quasi-static arm balance: J^T F = bias - tau."""
+    wrench = np.linalg.pinv(np.swapaxes(v.jacobians(), 1, 2)) @ (v.bias_forces() - v.arm_torques())[..., None]
+    return np.linalg.norm(wrench[:, :3, 0], axis=1)
+
+
+@check
+def check_robot_attach_holds_the_link_and_detach_releases(suite: Suite) -> str | None:
+    """Arm 0's TCP welded to its drawer (attach), both OSC targets 10 cm out along the drawer's slide and 2 cm
+    sideways, where the drawer cannot follow (1 s): arm 0's TCP keeps its pose in the drawer frame within 1 mm and
+    1 deg while the drawer opens with it and the weld carries the stalled sideways pull (> 10 N); arm 1, not
+    welded, leaves its drawer closed. After detach, the hand sent back 5 cm leaves the drawer behind."""
+    backend = robot_scene(suite.name)
+    try:
+        v = backend.robots
+        v.attach([0])
+        assert v.attached().tolist() == [True, False], v.attached()
+        grip = pose_in_frame(backend.link_poses(), v.ee_poses())
+        osc = OSC(v)
+        target, quat = v.ee_poses()[:, :3] + [0.10, 0.02, 0.0], v.ee_poses()[:, 3:].copy()
+        osc.set_targets(target, quat)
+        drift, turn = 0.0, 0.0
+        for _ in range(20):
+            backend.step(osc.substep_callback())
+            now = pose_in_frame(backend.link_poses(), v.ee_poses())
+            drift = max(drift, float(np.linalg.norm(now[0, :3] - grip[0, :3])))
+            turn = max(turn, math.degrees(float(rotation_angle(now[0, 3:], grip[0, 3:]))))
+        opened, load = backend.joint_positions().copy(), float(weld_load(v)[0])
+        assert drift < 1e-3 and turn < 1.0, f"the weld let the TCP move {drift * 1000:.2f} mm / {turn:.2f} deg"
+        assert opened[0] > 0.05 and opened[1] < 1e-3, f"drawer openings {opened.tolist()} m: expected ~0.1 and 0"
+        assert load > 10.0, f"the weld carried {load:.1f} N: the check needs a load of more than 10 N"
+        v.detach([0])
+        assert not v.attached().any()
+        osc.set_targets(v.ee_poses()[:, :3] + [0.05, 0.0, 0.0], quat)
+        for _ in range(20):
+            backend.step(osc.substep_callback())
+        apart = float(np.linalg.norm(pose_in_frame(backend.link_poses(), v.ee_poses())[0, :3] - grip[0, :3]))
+        assert apart > 0.03, f"after detach the TCP moved only {apart * 1000:.1f} mm from its weld point"
+        return (f"welded: drift {drift * 1000:.3f} mm, {turn:.3f} deg at {load:.1f} N, drawer opened "
+                f"{opened[0] * 100:.1f} cm; detached: {apart * 100:.1f} cm apart")
     finally:
         backend.close()
 
