@@ -130,6 +130,7 @@ class IKConfig:
     max_step: float = 0.3
     position_tolerance: float = 0.005
     angle_tolerance_deg: float = 3.0
+    orient: bool = True  # False: position only (is a point within the arm's reach at all)
 
 
 def rotation_vector(desired: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -167,11 +168,13 @@ def _damped_least_squares(view: RobotView, arms: np.ndarray, targets: np.ndarray
     desc = view.description
     lower, upper = np.nan_to_num(desc.lower, neginf=-1e9), np.nan_to_num(desc.upper, posinf=1e9)
     q = np.clip(q, lower, upper)
-    eye = np.eye(6) * config.damping ** 2
+    rows = 6 if config.orient else 3
+    eye = np.eye(rows) * config.damping ** 2
     for _ in range(config.iterations):
         view.set_joint_state(arms, q)
-        ee, J = view.ee_poses()[arms], view.jacobians()[arms]
+        ee, J = view.ee_poses()[arms], view.jacobians()[arms, :rows]
         err = np.concatenate([targets[:, :3] - ee[:, :3], rotation_vector(targets[:, 3:], ee[:, 3:])], axis=1)
+        err = err[:, :rows]
         dq = np.einsum("nji,nj->ni", J, np.linalg.solve(J @ np.swapaxes(J, 1, 2) + eye, err))
         scale = np.minimum(1.0, config.max_step / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-12))
         q = np.clip(q + scale * dq, lower, upper)
@@ -179,7 +182,28 @@ def _damped_least_squares(view: RobotView, arms: np.ndarray, targets: np.ndarray
     ee = view.ee_poses()[arms]
     position_error = np.linalg.norm(targets[:, :3] - ee[:, :3], axis=1)
     angle = np.degrees(rotation_angle(targets[:, 3:], ee[:, 3:]))
-    return q, (position_error <= config.position_tolerance) & (angle <= config.angle_tolerance_deg)
+    oriented = (angle <= config.angle_tolerance_deg) | (not config.orient)
+    return q, (position_error <= config.position_tolerance) & oriented
+
+
+def first_reachable(view: RobotView, links: np.ndarray, candidates: list[GraspCandidate], seeds: np.ndarray,
+                    pre_grasp: float, config: IKConfig | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per arm (target links at world `links`, (N, 7)): the index of the first of `candidates` (-1: none) whose
+    pre-grasp (`pre_grasp` m back) and grasp poses both pass IK from `seeds`, its pre-grasp configuration (the seed
+    where none did) and its world grasp pose."""
+    n = len(links)
+    chosen = np.full(n, -1)
+    q_pre, goal = np.array(seeds, dtype=np.float64), np.zeros((n, 7))
+    for k, candidate in enumerate(candidates):
+        todo = np.flatnonzero(chosen < 0)
+        if not len(todo):
+            break
+        target = world_pose(links[todo], np.tile(candidate.pose(), (len(todo), 1)))
+        q1, ok1 = solve_ik(view, todo, retreat(target, pre_grasp), seeds[todo], config)
+        _, ok2 = solve_ik(view, todo, target, q1, config)
+        ok = todo[ok1 & ok2]
+        chosen[ok], q_pre[ok], goal[ok] = k, q1[ok1 & ok2], target[ok1 & ok2]
+    return chosen, q_pre, goal
 
 
 def world_pose(link_pose: np.ndarray, local_pose: np.ndarray) -> np.ndarray:

@@ -93,6 +93,18 @@ def load_split_objects(
     ]
 
 
+def select_split_objects(manifest: Path | str, split: str,
+                         ids: list[str]) -> list[tuple[ObjectEntry, ArticulatedObject]]:
+    """The entries of a split named in `ids` (all when empty), each with its loaded object; an id the split does
+    not hold is a SplitError naming it."""
+    entries = load_split(manifest, split)
+    unknown = sorted(set(ids) - {e.id for e in entries})
+    if unknown:
+        raise SplitError(f"--objects: {', '.join(unknown)} not in split {split!r}")
+    return [(e, load_object(e.path, target_link=e.link, joint_type=e.joint_type, scale=e.scale, category=e.category))
+            for e in entries if not ids or e.id in ids]
+
+
 def _read_yaml(path: Path) -> dict:
     """Parse and check the manifest's top level: a mapping with name, root and a mapping of split lists."""
     try:
