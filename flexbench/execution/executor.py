@@ -15,9 +15,6 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    at the pre-grasp configuration (no transit planning), approaches in a straight line (`approach_steps`), closes
    the gripper (`close_steps`); the grasp holds when the driven joints stopped short of fully closed (something is
    between the pads; their opposite forces cancel in the net finger force, so that is no test); else `grasp_lost`.
-   `grasp="attach"` (a study mode that separates control from grasping) welds the TCP to the target link where
-   the approach ended (RobotView.attach) instead, the gripper left open, for the rest of the trial: no closing
-   test; the drift test below stays, as a broken-weld test. Its rows read `attach` (`attach+open0.4`).
 2. probe: the TCP moved forward, backward, left and right in the handle frame (flexbench.estimation's four
    directions, `probe_steps` steps each, the OSC target PROBE_OFFSET m ahead of the TCP), its
    trajectory fitted by `estimate_joint`; a wrong or unfittable type is `wrong_joint_type`.
@@ -47,19 +44,17 @@ from flexbench.estimation import EstimationError, FitConfig, estimate_joint, set
 from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
 from flexbench.execution.grasp import GRIPPER_STROKE, GraspCandidate, GraspError, first_reachable, propose_grasps
-from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
 from flexbench.geometry import cross, quat_rotate, transform_points
 from flexbench.learn.policy import Policy
 from flexbench.objects.model import ArticulatedObject
-from flexbench.profiles import ProfileError, load_profile
 from flexbench.robots import robot as robot_description
 
 if TYPE_CHECKING:
     from flexbench.execution.recording import RobotRecorder
 
-GraspMode = Literal["grasp", "attach"]
-GRASP_MODES: tuple[GraspMode, ...] = ("grasp", "attach")  # friction grasp; TCP welded at the grasp pose
+GraspMode = Literal["grasp"]
+GRASP_MODES: tuple[GraspMode, ...] = ("grasp",)  # "attach" (a weld at the grasp pose) needs a backend weld: not yet
 DISTANCE = {"revolute": 0.7, "prismatic": 0.9}  # m from the arm's base to the object's base
 YAW_RANGE = {"revolute": (-math.pi / 2, 0.0), "prismatic": (-3 * math.pi / 4, math.pi / 4)}
 HANDLE_HEIGHT = 0.3  # m of the handle above the arm's base
@@ -88,8 +83,7 @@ NO_REACHABLE_GRASP = "grasp_lost"
 
 @dataclass
 class ExecConfig:
-    """One robot evaluation: robot, backend, grasp mode, physics profile, trials per object and seed, the step
-    budgets."""
+    """One robot evaluation: robot, backend, grasp mode, trials per object and seed, the step budgets."""
 
     robot: str = "panda"
     backend: str = "mujoco"
@@ -103,9 +97,6 @@ class ExecConfig:
     close_steps: int = 10
     probe_steps: int = 40
     yaw_range: tuple[float, float] | None = None  # None: the joint type's range (YAW_RANGE)
-    # matched, randomized, native, or NAME_vN (a versioned profile file); flexbench.execution.profile says what
-    # each means through an arm
-    profile: str = "matched"
 
     def check(self) -> None:
         """Raise ValueError naming the first bad field."""
@@ -118,10 +109,6 @@ class ExecConfig:
         for name in ("trials", "episode_steps", "approach_steps", "close_steps", "probe_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        try:
-            load_profile(self.profile)
-        except ProfileError as exc:
-            raise ValueError(f"profile: {exc}") from None
         robot_description(self.robot)
 
 
@@ -134,7 +121,6 @@ class TrialBatch:
     yaw: np.ndarray
     sim_version: str = ""
     phases: dict[str, float] = field(default_factory=dict)
-    physics: dict[str, np.ndarray] = field(default_factory=dict)  # each trial's randomized draws (TrialPhysics)
 
 
 def placement(obj: ArticulatedObject, yaw: np.ndarray, cell: np.ndarray) -> np.ndarray:
@@ -153,15 +139,13 @@ def placement(obj: ArticulatedObject, yaw: np.ndarray, cell: np.ndarray) -> np.n
 
 
 def build_robot_scene(obj: ArticulatedObject, config: ExecConfig, yaw: np.ndarray) -> Backend:
-    """The backend with `len(yaw)` cells, each one arm and the object placed at that trial's yaw (gravity on), the
-    object built as the profile says (full, or native: the simulator's own URDF loading; the arm as in full)."""
+    """The backend with `len(yaw)` cells, each one arm and the object placed at that trial's yaw (gravity on)."""
     cells = np.zeros((len(yaw), 3))
     cells[:, 1] = CELL_SPACING * np.arange(len(yaw))
     poses = placement(obj, yaw, cells)
     objects = tuple(ObjectPlacement(obj, tuple(map(float, p))) for p in poses)
     robots = tuple(RobotPlacement(config.robot, (float(c[0]), float(c[1]), float(c[2]), 0.0)) for c in cells)
-    spec = SceneSpec(objects, mode=scene_mode(config.profile), robots=robots)
-    return make_scene(config.backend, spec, SimConfig(gravity=True))
+    return make_scene(config.backend, SceneSpec(objects, mode="full", robots=robots), SimConfig(gravity=True))
 
 
 def draw_yaws(joint: str, config: ExecConfig, index: int) -> np.ndarray:
@@ -236,10 +220,7 @@ class Execution:
             s = k / cfg.approach_steps
             self.osc.set_targets(*self.hold_inactive(start[:, :3] + s * (goal[:, :3] - start[:, :3]), goal[:, 3:]))
             self.step()
-        if cfg.grasp == "attach":
-            view.attach(np.flatnonzero(self.active))  # the gripper stays open; the close steps settle the weld
-        else:
-            view.set_gripper(self.active.astype(np.float64))
+        view.set_gripper(self.active.astype(np.float64))
         self.phase = "close"
         for _ in range(cfg.close_steps):
             self.step()
@@ -247,9 +228,7 @@ class Execution:
 
     def closed_on_nothing(self) -> np.ndarray:
         """Active arms whose driven gripper joints went past CLOSED_MARGIN of their stroke (nothing between the
-        pads; their opposite forces cancel in the net finger force, so that is no test); none when welded."""
-        if self.config.grasp == "attach":
-            return np.zeros(self.n, dtype=bool)
+        pads; their opposite forces cancel in the net finger force, so that is no test)."""
         g = self.view.description.gripper
         driven = [g.joint_names.index(j) for j in g.driven]
         stroke = (self.view.gripper_positions()[:, driven] - np.array(g.open_q)) / (np.array(g.closed_q) - np.array(g.open_q))
@@ -302,105 +281,74 @@ class Execution:
     # ---- phase 3 ----------------------------------------------------------------------------------------------
     def run_policy(self, axes: np.ndarray, origins: np.ndarray) -> EpisodeMetrics:
         """Policy forces through the OSC until success or the step cap; the episode metrics of every trial."""
-        self.start_policy(axes, origins)
-        for _ in range(self.config.episode_steps):
-            if not self.running.any():
+        cfg, view, n = self.config, self.view, self.n
+        revolute = np.array([o.joint_type == "revolute" for o in self.backend.objects])
+        p0 = view.ee_poses()[:, :3].copy()
+        quat0 = view.ee_poses()[:, 3:].copy()
+        radial0 = p0 - origins
+        radial0 -= np.sum(radial0 * axes, axis=1, keepdims=True) * axes
+        success = np.zeros(n, dtype=bool)
+        length = np.zeros(n)
+        peak, force_sum, work, chi_sum = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        states = np.zeros((n, 6))
+        running = self.running = self.active.copy()
+        self.phase, self.policy_state = "policy", states
+        for _ in range(cfg.episode_steps):
+            if not running.any():
                 break
-            self.policy_step(self.policy.act(self.observe()))
-        return self.policy_metrics()
-
-    def start_policy(self, axes: np.ndarray, origins: np.ndarray) -> None:
-        """Begin phase 3 on the estimated axes and origins (N, 3): the TCP's start pose and the trials' sums
-        (`observe` and `policy_step` drive it, from `run_policy` or from outside: flexbench.envs.robot)."""
-        view, n = self.view, self.n
-        self.axes, self.origins = axes, origins
-        self.revolute = np.array([o.joint_type == "revolute" for o in self.backend.objects])
-        self.p0 = view.ee_poses()[:, :3].copy()
-        self.quat0 = view.ee_poses()[:, 3:].copy()
-        self.radial0 = self.radial(self.p0)
-        self.success = np.zeros(n, dtype=bool)
-        self.length = np.zeros(n)
-        self.peak, self.force_sum, self.work, self.chi_sum = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-        self.running = self.active.copy()
-        self.phase, self.policy_state = "policy", np.zeros((n, 6))
-
-    def radial(self, p: np.ndarray) -> np.ndarray:
-        """The vectors (N, 3) from the estimated axes to points `p`, across the axes."""
-        r = p - self.origins
-        return r - np.sum(r * self.axes, axis=1, keepdims=True) * self.axes
-
-    def observe(self) -> np.ndarray:
-        """The policy's state (N, 6) from the TCP now: [h, radial] (revolute) or [h, p - p0] (prismatic) on the
-        estimate, IDLE_STATE for trials that stopped (a view of `policy_state`, rewritten every call)."""
-        p = self.view.ee_poses()[:, :3]
-        states = self.policy_state
-        states[:, :3], states[:, 3:] = self.axes, np.where(self.revolute[:, None], self.radial(p), p - self.p0)
-        states[~self.running] = IDLE_STATE
-        return states
-
-    def policy_step(self, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One control step of world forces `force` (N, 3; none for stopped trials) as OSC targets ahead of the
-        TCP, the grasp checked, success and the sums updated; returns the TCP's displacement (N, 3) and the
-        joint's change (N,) over the step."""
-        cfg, view, running, axes = self.config, self.view, self.running, self.axes
-        p = view.ee_poses()[:, :3].copy()
-        q_before = self.backend.joint_positions().copy()
-        radial = self.radial(p)
-        force = self.command_force = np.where(running[:, None], force, 0.0)
-        # the hand turns with the estimated hinge: the angle the TCP has swept about the estimated axis
-        angle = np.where(self.revolute, np.arctan2(np.sum(cross(self.radial0, radial) * axes, axis=1),
-                                                   np.sum(self.radial0 * radial, axis=1)), 0.0)
-        turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
-        quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
-        self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
-        self.step()
-        self.check_grasp()
-        dx = view.ee_poses()[:, :3] - p
-        dq = self.backend.joint_positions() - q_before
-        norm = np.linalg.norm(force, axis=1)
-        cos = np.einsum("ni,ni->n", force, dx) / np.maximum(norm * np.linalg.norm(dx, axis=1), 1e-12)
-        live = running & self.active
-        self.length += live
-        self.peak = np.where(live, np.maximum(self.peak, norm), self.peak)
-        self.force_sum += np.where(live, norm, 0.0)
-        self.work += np.where(live, np.einsum("ni,ni->n", force, dx), 0.0)
-        self.chi_sum += np.where(live, np.sign(dq) * cos, 0.0)
-        opened = live & (self.open_fraction() >= cfg.success_fraction)
-        self.success |= opened
-        running &= self.active & ~opened
-        return dx, dq
-
-    def policy_metrics(self) -> EpisodeMetrics:
-        """End phase 3: trials still running time out; the episode metrics of every trial."""
-        n, length = self.n, self.length
-        self.fail(np.flatnonzero(self.running), "timeout")
+            p = view.ee_poses()[:, :3].copy()
+            q_before = self.backend.joint_positions().copy()
+            radial = p - origins
+            radial -= np.sum(radial * axes, axis=1, keepdims=True) * axes
+            states[:, :3], states[:, 3:] = axes, np.where(revolute[:, None], radial, p - p0)
+            states[~running] = IDLE_STATE
+            force = self.command_force = np.where(running[:, None], self.policy.act(states), 0.0)
+            # the hand turns with the estimated hinge: the angle the TCP has swept about the estimated axis
+            angle = np.where(revolute, np.arctan2(np.sum(cross(radial0, radial) * axes, axis=1),
+                                                  np.sum(radial0 * radial, axis=1)), 0.0)
+            turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
+            quat = relative_quat(turn, quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
+            self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
+            self.step()
+            self.check_grasp()
+            dx = view.ee_poses()[:, :3] - p
+            dq = self.backend.joint_positions() - q_before
+            norm = np.linalg.norm(force, axis=1)
+            cos = np.einsum("ni,ni->n", force, dx) / np.maximum(norm * np.linalg.norm(dx, axis=1), 1e-12)
+            live = running & self.active
+            length += live
+            peak = np.where(live, np.maximum(peak, norm), peak)
+            force_sum += np.where(live, norm, 0.0)
+            work += np.where(live, np.einsum("ni,ni->n", force, dx), 0.0)
+            chi_sum += np.where(live, np.sign(dq) * cos, 0.0)
+            opened = live & (self.open_fraction() >= cfg.success_fraction)
+            success |= opened
+            running &= self.active & ~opened
+        self.fail(np.flatnonzero(running), "timeout")
         steps = np.maximum(length, 1.0)
         nan = np.where(length > 0, 1.0, np.nan)
-        return EpisodeMetrics(self.success, np.where(length > 0, length, self.config.episode_steps).astype(np.int64),
-                              np.full(n, np.nan), self.chi_sum / steps * nan, self.peak * nan,
-                              self.force_sum / steps * nan, self.work * nan, self.open_fraction())
+        return EpisodeMetrics(success, np.where(length > 0, length, cfg.episode_steps).astype(np.int64),
+                              np.full(n, np.nan), chi_sum / steps * nan, peak * nan, force_sum / steps * nan,
+                              work * nan, self.open_fraction())
 
     def open_fraction(self) -> np.ndarray:
         return np.clip((self.backend.joint_positions() - self.lower) / (self.upper - self.lower), 0.0, 1.0)
 
 
 def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, index: int = 0,
-                   recorder: RobotRecorder | None = None, layout: tuple[int, int] = (0, 1)) -> TrialBatch:
+                   recorder: RobotRecorder | None = None) -> TrialBatch:
     """`config.trials` robot trials on `obj`: a recorded failure with its reason for every trial that fails,
     including a scene the simulator refuses or a step it raises on (`sim_error`), never an exception. With a
-    `recorder`, every control step of the trials that ran is recorded (flexbench.execution.recording). Under a
-    randomized profile the trials draw what the force-space evaluation's episodes at `layout` draw (TrialPhysics)."""
+    `recorder`, every control step of the trials that ran is recorded (flexbench.execution.recording)."""
     config.check()
     yaw = draw_yaws(obj.joint_type, config, index)
     n = config.trials
-    physics = TrialPhysics(config.profile, obj.joint_type, n, policy.max_force, config.seed, layout)
     try:
         backend = build_robot_scene(obj, config, yaw)
     except BackendError as exc:
         return refused(n, config, f"sim_error: {exc}", yaw)
     try:
-        physics.apply(backend)
-        run = Execution(backend, physics.policy(policy), config, recorder)
+        run = Execution(backend, policy, config, recorder)
         if recorder is not None:
             recorder.begin_batch()
         set_open_fraction(backend, config.start_open)
@@ -410,7 +358,7 @@ def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, i
         failures = ["" if ok else (run.failure[i] or "timeout") for i, ok in enumerate(metrics.success)]
         if recorder is not None:
             recorder.end_batch(obj, config, yaw, backend.simulator_version(), failures, metrics.chi)
-        return TrialBatch(metrics, failures, yaw, backend.simulator_version(), physics=physics.draws)
+        return TrialBatch(metrics, failures, yaw, backend.simulator_version())
     except BackendError as exc:
         return refused(n, config, f"sim_error: {exc}", yaw)
     finally:
