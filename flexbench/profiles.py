@@ -184,16 +184,19 @@ class EpisodePhysics:
             return
         n = len(slots)
         d = self.last_draws = self.draw(n)
-        backend.set_physics(instances, moving_mass=d["moving_mass"], damping=d["damping"],
-                            joint_friction=d["joint_friction"])
+        set_drawn_physics(backend, instances, d)
         p_local[slots] += random_unit_vectors(self.rng, n) * d["handle_offset"][:, None]
         axis = h[slots]
         side = unit_perpendicular(axis, random_unit_vectors(self.rng, n))
         tilt = np.radians(d["axis_tilt"])[:, None]
         h[slots] = np.cos(tilt) * axis + np.sin(tilt) * side
         c[slots] += unit_perpendicular(axis, random_unit_vectors(self.rng, n)) * d["axis_offset"][:, None]
-        self.noise_std[slots, 0] = d["force_noise"] * self.max_force
-        self.latent[slots] = d["latency_steps"] > 0
+        self.start_actuation(slots, d)
+
+    def start_actuation(self, slots: np.ndarray, draws: dict[str, np.ndarray]) -> None:
+        """Episodes in `slots` act with `draws`' force noise and latency from now on (nothing commanded yet)."""
+        self.noise_std[slots, 0] = draws["force_noise"] * self.max_force
+        self.latent[slots] = draws["latency_steps"] > 0
         self.pending[slots] = 0.0
 
     def actuate(self, force: np.ndarray, running: np.ndarray) -> bool:
@@ -209,6 +212,12 @@ class EpisodePhysics:
         self._noise *= running[:, None]
         force += self._noise
         return True
+
+
+def set_drawn_physics(backend: Any, instances: np.ndarray, draws: dict[str, np.ndarray]) -> None:
+    """Give `instances` the moving mass, damping and joint friction of `draws` (one row each) through set_physics."""
+    backend.set_physics(instances, moving_mass=draws["moving_mass"], damping=draws["damping"],
+                        joint_friction=draws["joint_friction"])
 
 
 def random_unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:

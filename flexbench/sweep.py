@@ -124,24 +124,24 @@ def _check(where: str, cell: Cell) -> Cell:
     """The cell with baselines' train_backend set to none; SweepError on a value no cell can run."""
     from flexbench.backends import BackendError, load_backend
     from flexbench.baselines import BASELINES
+    from flexbench.profiles import ProfileError, load_profile
 
     if not (cell.trained or cell.method in BASELINES or ":" in cell.method):
         raise SweepError(f"{where}: method: expected {', '.join(TRAINED_METHODS + BASELINES)} or module:callable, "
                          f"got {cell.method!r}")
     if cell.robot != "none":
-        from flexbench.execution.evaluate import require_matched
         from flexbench.robots import ROBOTS
 
         if cell.robot not in ROBOTS:
             raise SweepError(f"{where}: robot: expected none or one of {', '.join(ROBOTS)}, got {cell.robot!r}")
         if cell.record:
             raise SweepError(f"{where}: record: robot cells are not recorded (the executor has no recorder yet)")
-        try:
-            require_matched(cell.profile)
-        except ValueError as exc:
-            raise SweepError(f"{where}: profile: {exc}") from None
     if cell.joint not in ("prismatic", "revolute"):
         raise SweepError(f"{where}: joint: expected prismatic or revolute, got {cell.joint!r}")
+    try:
+        load_profile(cell.profile)  # every profile, robot cells included (flexbench.execution.profile)
+    except ProfileError as exc:
+        raise SweepError(f"{where}: profile: {exc}") from None
     for name in ("trials", "eval_seeds", "episode_steps", "num_envs", "max_train_steps", "cpus"):
         if getattr(cell, name) < 1:
             raise SweepError(f"{where}: {name}: expected >= 1, got {getattr(cell, name)}")
@@ -263,8 +263,8 @@ def _robot_rows(cell: Cell, source: str, objects: list, categories: list[str], f
     rows = []
     for backend in cell.eval_backends:
         config = ExecConfig(robot=cell.robot, backend=backend, trials=cell.trials, seed=first_seed,
-                            episode_steps=cell.episode_steps)
-        run = evaluate_with_robot(resolved.policy, objects, config, cell.eval_seeds, categories, cell.profile)
+                            episode_steps=cell.episode_steps, profile=cell.profile)
+        run = evaluate_with_robot(resolved.policy, objects, config, cell.eval_seeds, categories)
         rows += result_rows(run, resolved.card, resolved.method, backend, cell.test_split, *provenance)
     return rows
 

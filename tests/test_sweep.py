@@ -49,6 +49,9 @@ def test_grid_expands_with_deterministic_ids_and_one_cell_per_baseline(tmp_path)
     robot = load_sweep(_write(tmp_path, {"method": "analytic", "robot": ["none", "panda"]}, "robots.yaml"))[0]
     assert [c.id.rsplit("_", 1)[0] for c in robot] == ["analytic_none_prismatic_matched_s0",
                                                         "analytic_none_panda_prismatic_matched_s0"]
+    profiles = load_sweep(_write(tmp_path, {"method": "analytic", "robot": "panda",
+                                            "profile": ["matched", "randomized", "native"]}, "profiles.yaml"))[0]
+    assert [c.profile for c in profiles] == ["matched", "randomized", "native"]  # robot cells take every profile
 
 
 @pytest.mark.parametrize("cells, message", [
@@ -58,6 +61,7 @@ def test_grid_expands_with_deterministic_ids_and_one_cell_per_baseline(tmp_path)
     ({"trials": "many"}, "trials: expected int"),
     ({"robot": "r2d2"}, "robot: expected none or one of"),
     ({"robot": "panda", "record": True}, "record: robot cells are not recorded"),
+    ({"robot": "panda", "profile": "windy"}, "profile: profile 'windy'"),
 ])
 def test_bad_cells_are_one_line_errors_naming_the_field(tmp_path, cells, message) -> None:
     path = _write(tmp_path, cells)

@@ -140,22 +140,21 @@ def robot_run(pol: Policy, objects: list, categories: list[str], robot: str, bac
     """The robot evaluation behind `--robot`, recorded to `record` if given (exit 2 with one line for a bad robot,
     grasp mode, fraction or profile, or a robot whose URDF is not exported)."""
     from flexbench.execution import ExecConfig
-    from flexbench.execution.evaluate import evaluate_with_robot, require_matched
+    from flexbench.execution.evaluate import evaluate_with_robot
     from flexbench.execution.recording import RobotRecorder, RobotRecordingError
 
-    config = ExecConfig(robot=robot, backend=backend, grasp=grasp, trials=trials, start_open=start_open)
+    config = ExecConfig(robot=robot, backend=backend, grasp=grasp, trials=trials, start_open=start_open, profile=profile)
     try:
         config.check()
-        require_matched(profile)
     except ValueError as exc:
         typer.echo(f"error: --robot/--grasp/--start-open/--profile: {exc}", err=True)
         raise typer.Exit(2) from None
     if record is None:
-        return evaluate_with_robot(pol, objects, config, seeds, categories, profile, advance)
+        return evaluate_with_robot(pol, objects, config, seeds, categories, advance)
     try:
         recorder = RobotRecorder(record, robot, {"command": "eval", "backend": backend, "grasp": grasp, "profile": profile})
     except (RobotRecordingError, OSError) as exc:
         typer.echo(f"error: --record: {exc}", err=True)
         raise typer.Exit(2) from None
     with recorder:
-        return evaluate_with_robot(pol, objects, config, seeds, categories, profile, advance, recorder)
+        return evaluate_with_robot(pol, objects, config, seeds, categories, advance, recorder)

@@ -18,28 +18,23 @@ if TYPE_CHECKING:
     from flexbench.execution.recording import RobotRecorder
 
 
-def require_matched(profile: str) -> None:
-    """Raise ValueError unless `profile` is matched: the executor does not draw randomized physics yet."""
-    if load_profile(profile).name != "matched":
-        raise ValueError(f"the robot executor runs under the matched profile only, got {profile!r}")
-
-
 def evaluate_with_robot(policy: Policy, objects: list[ArticulatedObject], config: ExecConfig, seeds: int = 1,
-                        categories: list[str] | None = None, profile: str = "matched",
-                        progress: Callable[[int], None] | None = None,
+                        categories: list[str] | None = None, progress: Callable[[int], None] | None = None,
                         recorder: RobotRecorder | None = None) -> EvalRun:
-    """`seeds` x `config.trials` robot trials on every object whose joint type the policy handles (matched
-    physics only: the executor does not draw randomized physics). `progress(n)` after each object and seed; every
-    trial is recorded by `recorder` if given."""
-    require_matched(profile)
+    """`seeds` x `config.trials` robot trials on every object whose joint type the policy handles, under
+    `config.profile` (a randomized trial draws what the force-space evaluation of the same objects and seed draws
+    for that episode). `progress(n)` after each object and seed; every trial is recorded by `recorder` if given."""
+    config.check()
     run = EvalRun(objects, categories if categories is not None else [o.category for o in objects],
-                  config.episode_steps, load_profile(profile).id, robot=config.robot,
+                  config.episode_steps, load_profile(config.profile).id, robot=config.robot,
                   grasp_mode=config.grasp + (f"+open{config.start_open:g}" if config.start_open else ""))
-    for index, obj in enumerate(objects):
-        if policy.joint not in (None, obj.joint_type):
-            continue
+    handled = [i for i, o in enumerate(objects) if policy.joint in (None, o.joint_type)]
+    for index in handled:
+        obj = objects[index]
+        same_joint = [i for i in handled if objects[i].joint_type == obj.joint_type]  # the force-space scene's objects
+        layout = (same_joint.index(index), len(same_joint))
         for s in range(seeds):
-            batch = execute_object(policy, obj, replace(config, seed=config.seed + s), index, recorder)
+            batch = execute_object(policy, obj, replace(config, seed=config.seed + s), index, recorder, layout)
             run.sim_version = batch.sim_version or run.sim_version
             run.results.append(ObjectResult(index, config.seed + s, batch.metrics, batch.failures))
             if progress is not None:

@@ -43,11 +43,14 @@ from flexbench.control import OSC
 from flexbench.estimation import EstimationError, FitConfig, estimate_joint, set_open_fraction, world_directions
 from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
-from flexbench.execution.grasp import GRIPPER_STROKE, GraspCandidate, GraspError, first_reachable, propose_grasps
+from flexbench.execution.grasp import (GRIPPER_STROKE, GraspCandidate, GraspError, propose_grasps, retreat, solve_ik,
+                                      world_pose)
+from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
 from flexbench.geometry import cross, quat_rotate, transform_points
 from flexbench.learn.policy import Policy
 from flexbench.objects.model import ArticulatedObject
+from flexbench.profiles import ProfileError, load_profile
 from flexbench.robots import robot as robot_description
 
 if TYPE_CHECKING:
@@ -83,7 +86,8 @@ NO_REACHABLE_GRASP = "grasp_lost"
 
 @dataclass
 class ExecConfig:
-    """One robot evaluation: robot, backend, grasp mode, trials per object and seed, the step budgets."""
+    """One robot evaluation: robot, backend, grasp mode, physics profile, trials per object and seed, the step
+    budgets."""
 
     robot: str = "panda"
     backend: str = "mujoco"
@@ -97,6 +101,9 @@ class ExecConfig:
     close_steps: int = 10
     probe_steps: int = 40
     yaw_range: tuple[float, float] | None = None  # None: the joint type's range (YAW_RANGE)
+    # matched, randomized, native, or NAME_vN (a versioned profile file); flexbench.execution.profile says what
+    # each means through an arm
+    profile: str = "matched"
 
     def check(self) -> None:
         """Raise ValueError naming the first bad field."""
@@ -109,6 +116,10 @@ class ExecConfig:
         for name in ("trials", "episode_steps", "approach_steps", "close_steps", "probe_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        try:
+            load_profile(self.profile)
+        except ProfileError as exc:
+            raise ValueError(f"profile: {exc}") from None
         robot_description(self.robot)
 
 
@@ -121,6 +132,7 @@ class TrialBatch:
     yaw: np.ndarray
     sim_version: str = ""
     phases: dict[str, float] = field(default_factory=dict)
+    physics: dict[str, np.ndarray] = field(default_factory=dict)  # each trial's randomized draws (TrialPhysics)
 
 
 def placement(obj: ArticulatedObject, yaw: np.ndarray, cell: np.ndarray) -> np.ndarray:
@@ -139,13 +151,15 @@ def placement(obj: ArticulatedObject, yaw: np.ndarray, cell: np.ndarray) -> np.n
 
 
 def build_robot_scene(obj: ArticulatedObject, config: ExecConfig, yaw: np.ndarray) -> Backend:
-    """The backend with `len(yaw)` cells, each one arm and the object placed at that trial's yaw (gravity on)."""
+    """The backend with `len(yaw)` cells, each one arm and the object placed at that trial's yaw (gravity on), the
+    object built as the profile says (full, or native: the simulator's own URDF loading; the arm as in full)."""
     cells = np.zeros((len(yaw), 3))
     cells[:, 1] = CELL_SPACING * np.arange(len(yaw))
     poses = placement(obj, yaw, cells)
     objects = tuple(ObjectPlacement(obj, tuple(map(float, p))) for p in poses)
     robots = tuple(RobotPlacement(config.robot, (float(c[0]), float(c[1]), float(c[2]), 0.0)) for c in cells)
-    return make_scene(config.backend, SceneSpec(objects, mode="full", robots=robots), SimConfig(gravity=True))
+    spec = SceneSpec(objects, mode=scene_mode(config.profile), robots=robots)
+    return make_scene(config.backend, spec, SimConfig(gravity=True))
 
 
 def draw_yaws(joint: str, config: ExecConfig, index: int) -> np.ndarray:
@@ -206,13 +220,22 @@ class Execution:
             candidates = []
         candidates = candidates[:MAX_GRASP_RANKS]
         home = np.tile(desc.home, (self.n, 1))
-        chosen, q_pre, goal = first_reachable(view, self.backend.link_poses().copy(), candidates, home, PRE_GRASP)
-        found = chosen >= 0
-        for i in np.flatnonzero(found):
-            candidate = candidates[chosen[i]]
-            self.grasp_local[i] = candidate.pose()
-            self.grasp_along[i] = cross(candidate.approach, candidate.closing)
-        view.set_joint_state(np.arange(self.n), q_pre,
+        found = np.zeros(self.n, dtype=bool)
+        q_pre, goal = home.copy(), np.zeros((self.n, 7))
+        links = self.backend.link_poses().copy()
+        for candidate in candidates:
+            todo = np.flatnonzero(~found)
+            if not len(todo):
+                break
+            local = np.tile(candidate.pose(), (len(todo), 1))
+            target = world_pose(links[todo], local)
+            q1, ok1 = solve_ik(view, todo, retreat(target, PRE_GRASP), home[todo])
+            _, ok2 = solve_ik(view, todo, target, q1)
+            ok = ok1 & ok2
+            q_pre[todo[ok]], goal[todo[ok]], self.grasp_local[todo[ok]] = q1[ok], target[ok], local[ok]
+            self.grasp_along[todo[ok]] = cross(candidate.approach, candidate.closing)
+            found[todo[ok]] = True
+        view.set_joint_state(np.arange(self.n), np.where(found[:, None], q_pre, home),
                              gripper_q=np.tile(desc.gripper.positions(0.0), (self.n, 1)))
         self.fail(np.flatnonzero(~found), f"{NO_REACHABLE_GRASP}: no grasp proposal passed IK")
         start = view.ee_poses().copy()
@@ -336,19 +359,22 @@ class Execution:
 
 
 def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, index: int = 0,
-                   recorder: RobotRecorder | None = None) -> TrialBatch:
+                   recorder: RobotRecorder | None = None, layout: tuple[int, int] = (0, 1)) -> TrialBatch:
     """`config.trials` robot trials on `obj`: a recorded failure with its reason for every trial that fails,
     including a scene the simulator refuses or a step it raises on (`sim_error`), never an exception. With a
-    `recorder`, every control step of the trials that ran is recorded (flexbench.execution.recording)."""
+    `recorder`, every control step of the trials that ran is recorded (flexbench.execution.recording). Under a
+    randomized profile the trials draw what the force-space evaluation's episodes at `layout` draw (TrialPhysics)."""
     config.check()
     yaw = draw_yaws(obj.joint_type, config, index)
     n = config.trials
+    physics = TrialPhysics(config.profile, obj.joint_type, n, policy.max_force, config.seed, layout)
     try:
         backend = build_robot_scene(obj, config, yaw)
     except BackendError as exc:
         return refused(n, config, f"sim_error: {exc}", yaw)
     try:
-        run = Execution(backend, policy, config, recorder)
+        physics.apply(backend)
+        run = Execution(backend, physics.policy(policy), config, recorder)
         if recorder is not None:
             recorder.begin_batch()
         set_open_fraction(backend, config.start_open)
@@ -358,7 +384,7 @@ def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, i
         failures = ["" if ok else (run.failure[i] or "timeout") for i, ok in enumerate(metrics.success)]
         if recorder is not None:
             recorder.end_batch(obj, config, yaw, backend.simulator_version(), failures, metrics.chi)
-        return TrialBatch(metrics, failures, yaw, backend.simulator_version())
+        return TrialBatch(metrics, failures, yaw, backend.simulator_version(), physics=physics.draws)
     except BackendError as exc:
         return refused(n, config, f"sim_error: {exc}", yaw)
     finally:
