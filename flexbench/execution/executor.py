@@ -43,8 +43,7 @@ from flexbench.control import OSC
 from flexbench.estimation import EstimationError, FitConfig, estimate_joint, set_open_fraction, world_directions
 from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
-from flexbench.execution.grasp import (GRIPPER_STROKE, GraspCandidate, GraspError, propose_grasps, retreat, solve_ik,
-                                      world_pose)
+from flexbench.execution.grasp import GRIPPER_STROKE, GraspCandidate, GraspError, first_reachable, propose_grasps
 from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
 from flexbench.geometry import cross, quat_rotate, transform_points
@@ -220,22 +219,13 @@ class Execution:
             candidates = []
         candidates = candidates[:MAX_GRASP_RANKS]
         home = np.tile(desc.home, (self.n, 1))
-        found = np.zeros(self.n, dtype=bool)
-        q_pre, goal = home.copy(), np.zeros((self.n, 7))
-        links = self.backend.link_poses().copy()
-        for candidate in candidates:
-            todo = np.flatnonzero(~found)
-            if not len(todo):
-                break
-            local = np.tile(candidate.pose(), (len(todo), 1))
-            target = world_pose(links[todo], local)
-            q1, ok1 = solve_ik(view, todo, retreat(target, PRE_GRASP), home[todo])
-            _, ok2 = solve_ik(view, todo, target, q1)
-            ok = ok1 & ok2
-            q_pre[todo[ok]], goal[todo[ok]], self.grasp_local[todo[ok]] = q1[ok], target[ok], local[ok]
-            self.grasp_along[todo[ok]] = cross(candidate.approach, candidate.closing)
-            found[todo[ok]] = True
-        view.set_joint_state(np.arange(self.n), np.where(found[:, None], q_pre, home),
+        chosen, q_pre, goal = first_reachable(view, self.backend.link_poses().copy(), candidates, home, PRE_GRASP)
+        found = chosen >= 0
+        for i in np.flatnonzero(found):
+            candidate = candidates[chosen[i]]
+            self.grasp_local[i] = candidate.pose()
+            self.grasp_along[i] = cross(candidate.approach, candidate.closing)
+        view.set_joint_state(np.arange(self.n), q_pre,
                              gripper_q=np.tile(desc.gripper.positions(0.0), (self.n, 1)))
         self.fail(np.flatnonzero(~found), f"{NO_REACHABLE_GRASP}: no grasp proposal passed IK")
         start = view.ee_poses().copy()
