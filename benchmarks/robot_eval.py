@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/robot_eval.py [--robot panda] [--backends mujoco,pybullet,sapien]
         [--policy analytic|RUN] [--manifest default] [--split test] [--objects ID,ID] [--trials 3] [--seeds 1] [--start-open 0]
+        [--grasp grasp|attach]
 
 Per backend: success and every failure reason per category (counted, every failed trial once), the trials run and
 the wall time of the whole split. Wall times need a quiet machine to compare. Exit code 0 when it ran, 2 on bad
@@ -39,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=3)
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--start-open", type=float, default=0.0)
+    parser.add_argument("--grasp", default="grasp", help="grasp (friction grasp) or attach (TCP welded to the handle)")
     args = parser.parse_args(argv)
     console = Console()
     try:
@@ -50,14 +52,15 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             raise SplitError(f"--objects: {', '.join(unknown)} not in split {args.split!r}")
         chosen = [(e, o) for e, o in zip(entries, objects) if not wanted or e.id in wanted]
-        configs = [ExecConfig(robot=args.robot, backend=b, trials=args.trials, start_open=args.start_open)
-                   for b in args.backends.split(",")]
+        configs = [ExecConfig(robot=args.robot, backend=b, grasp=args.grasp, trials=args.trials,
+                              start_open=args.start_open) for b in args.backends.split(",")]
         for c in configs:
             c.check()
     except (PolicyError, SplitError, ObjectError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    table = Table(title=f"{args.policy} through {args.robot}, split {args.split}, {args.seeds} seed(s) x {args.trials} trials")
+    table = Table(title=f"{args.policy} through {args.robot} ({args.grasp}), split {args.split}, {args.seeds} seed(s) x "
+                        f"{args.trials} trials")
     for col in ("backend", "category", "success", "trials", "failures", "wall s"):
         table.add_column(col, justify="left" if col in ("backend", "category", "failures") else "right")
     for config in configs:

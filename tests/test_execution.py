@@ -140,3 +140,34 @@ def test_cli_robot_eval_writes_rows_with_robot_and_grasp_mode(tmp_path):
     (row,) = read_results(tmp_path / "results_raw.csv")
     assert (row.robot, row.grasp_mode, row.object_id, row.n_episodes) == ("panda", "grasp", "cabinet_s1_000", 1)
     assert row.n_success + row.fail_timeout + row.fail_grasp_lost + row.fail_wrong_joint_type + row.fail_sim_error == 1
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "pybullet", "sapien"])
+def test_an_attached_drawer_opens_with_the_gripper_open(backend, cabinet):
+    """--grasp attach: after the approach every reachable trial's TCP is welded to the drawer (the gripper left
+    open, no closing test) and the drawer opens to 80 % through the weld."""
+    config = ExecConfig(robot="panda", backend=backend, grasp="attach", trials=2, probe_steps=20, episode_steps=60,
+                        yaw_range=(-0.4, 0.2))
+    scene = build_robot_scene(cabinet, config, np.array([-0.3, -0.1]))
+    try:
+        run = Execution(scene, AnalyticPolicy(), config)
+        run.grasp()
+        view = scene.robots
+        assert run.active.all() and view.attached().tolist() == [True, True], run.failure
+        gripper = view.description.gripper
+        np.testing.assert_allclose(view.gripper_positions(), np.tile(gripper.positions(0.0), (2, 1)), atol=2e-3)
+        metrics = run.run_policy(*run.estimate())
+        assert metrics.success.all(), run.failure
+        assert (metrics.open_fraction >= 0.8).all()
+    finally:
+        scene.close()
+
+
+def test_attach_rows_read_attach_and_a_bad_grasp_mode_is_refused_in_one_line(cabinet):
+    run = evaluate_with_robot(AnalyticPolicy(), [cabinet], ExecConfig(backend="no_such_backend", grasp="attach",
+                                                                      trials=1, start_open=0.4))
+    assert run.grasp_mode == "attach+open0.4"
+    result = CliRunner().invoke(app, ["eval", "--policy", "analytic", "--robot", "panda", "--grasp", "weld",
+                                      "--split", "train", "--trials", "1", "--seeds", "1"])
+    assert result.exit_code == 2, result.output
+    assert "expected one of grasp, attach, got 'weld'" in result.output and "Traceback" not in result.output

@@ -55,7 +55,7 @@ def evaluate(
     yaw_range: Annotated[str, typer.Option("--yaw-range", help="Object yaw uniform in (-YAW, YAW), rad (pi, pi/2, 0.3 ...).")] = "pi",
     out: Annotated[Path, typer.Option("--out", help="Folder for results_raw.csv (rows merged into an existing file).")] = Path("results"),
     robot: Annotated[str, typer.Option("--robot", help="Execute through an arm (panda, ur5e, kinova3): grasp, probe, estimate, then the policy's forces as OSC targets; none = force space.")] = "none",
-    grasp: Annotated[str, typer.Option("--grasp", help="With --robot: how the hand holds the handle (grasp: friction grasp with the robot's gripper).")] = "grasp",
+    grasp: Annotated[str, typer.Option("--grasp", help="With --robot: how the hand holds the handle: grasp (friction grasp with the robot's gripper) or attach (the TCP welded to the handle at the grasp pose: control without grasping).")] = "grasp",
     start_open: Annotated[float, typer.Option("--start-open", help="With --robot: the opening fraction objects start at (0 closed; the authors' code uses 0.4).")] = 0.0,
     record: Annotated[Path | None, typer.Option("--record", help="With --robot: record every trial to this MCAP file (joint states, TCP, OSC targets, forces, /tf of every arm link, the robot's URDF).")] = None,
 ) -> None:

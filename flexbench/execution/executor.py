@@ -15,6 +15,9 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    at the pre-grasp configuration (no transit planning), approaches in a straight line (`approach_steps`), closes
    the gripper (`close_steps`); the grasp holds when the driven joints stopped short of fully closed (something is
    between the pads; their opposite forces cancel in the net finger force, so that is no test); else `grasp_lost`.
+   `grasp="attach"` (a study mode that separates control from grasping) welds the TCP to the target link where
+   the approach ended (RobotView.attach) instead, the gripper left open, for the rest of the trial: no closing
+   test; the drift test below stays, as a broken-weld test. Its rows read `attach` (`attach+open0.4`).
 2. probe: the TCP moved forward, backward, left and right in the handle frame (flexbench.estimation's four
    directions, `probe_steps` steps each, the OSC target PROBE_OFFSET m ahead of the TCP), its
    trajectory fitted by `estimate_joint`; a wrong or unfittable type is `wrong_joint_type`.
@@ -55,8 +58,8 @@ from flexbench.robots import robot as robot_description
 if TYPE_CHECKING:
     from flexbench.execution.recording import RobotRecorder
 
-GraspMode = Literal["grasp"]
-GRASP_MODES: tuple[GraspMode, ...] = ("grasp",)  # "attach" (a weld at the grasp pose) needs a backend weld: not yet
+GraspMode = Literal["grasp", "attach"]
+GRASP_MODES: tuple[GraspMode, ...] = ("grasp", "attach")  # friction grasp; TCP welded at the grasp pose
 DISTANCE = {"revolute": 0.7, "prismatic": 0.9}  # m from the arm's base to the object's base
 YAW_RANGE = {"revolute": (-math.pi / 2, 0.0), "prismatic": (-3 * math.pi / 4, math.pi / 4)}
 HANDLE_HEIGHT = 0.3  # m of the handle above the arm's base
@@ -233,7 +236,10 @@ class Execution:
             s = k / cfg.approach_steps
             self.osc.set_targets(*self.hold_inactive(start[:, :3] + s * (goal[:, :3] - start[:, :3]), goal[:, 3:]))
             self.step()
-        view.set_gripper(self.active.astype(np.float64))
+        if cfg.grasp == "attach":
+            view.attach(np.flatnonzero(self.active))  # the gripper stays open; the close steps settle the weld
+        else:
+            view.set_gripper(self.active.astype(np.float64))
         self.phase = "close"
         for _ in range(cfg.close_steps):
             self.step()
@@ -241,7 +247,9 @@ class Execution:
 
     def closed_on_nothing(self) -> np.ndarray:
         """Active arms whose driven gripper joints went past CLOSED_MARGIN of their stroke (nothing between the
-        pads; their opposite forces cancel in the net finger force, so that is no test)."""
+        pads; their opposite forces cancel in the net finger force, so that is no test); none when welded."""
+        if self.config.grasp == "attach":
+            return np.zeros(self.n, dtype=bool)
         g = self.view.description.gripper
         driven = [g.joint_names.index(j) for j in g.driven]
         stroke = (self.view.gripper_positions()[:, driven] - np.array(g.open_q)) / (np.array(g.closed_q) - np.array(g.open_q))
