@@ -7,12 +7,18 @@ TinyRenderer, SAPIEN through Vulkan (Mesa's lavapipe on a CPU machine). What it 
 - Meshes: the object's visual meshes (collision meshes where a link has none), merged into one triangle mesh for
   the static part (in the base frame) and one for the moving part (in the target link frame): the two rigid
   bodies every backend simulates, posed each frame from the backend's reads (`instance_poses`).
-- Colours: static parts grey, moving parts orange, whatever the simulator (robots are not drawn yet).
+- Robots: in a robot scene the instance's arm is drawn too, one rigid mesh per URDF link (the exporter's URDF and
+  meshes, `robot_model`), posed by forward kinematics of the backend's joint reads from the arm's base pose, so
+  every simulator draws the same arm from the same numbers.
+- Colours: static parts grey, moving parts orange, arm links blue, gripper links green, whatever the simulator.
 - Camera: a pinhole camera (vertical field of view, width, height; square pixels, principal point at the image
   centre) with OpenGL axes (x right, y up, looking along -z). `Camera.framing` places it in the instance's base
   frame, in front of the object (the side its handle faces), 30 degrees to the left and 25 degrees up, far
   enough that the object's bounding sphere fills 60 % of the vertical field of view: every backend, every yaw,
-  the same view.
+  the same view. A robot scene's camera (`Camera.scene_framing`) sits in the arm's base frame instead (the arm
+  faces +x, the object in front of it), 110 degrees round from the arm's facing and 25 degrees up, its bounding
+  sphere (the arm and the object when the renderer is made) 140 % of the vertical field of view (the sphere
+  is loose round the scene's box).
 """
 
 from __future__ import annotations
@@ -24,13 +30,15 @@ import struct
 import tempfile
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from flexbench.geometry import quat_to_matrix
+from flexbench.geometry import quat_to_matrix, yaw_matrix
 from flexbench.objects.model import ArticulatedObject
+from flexbench.objects.urdf import UrdfObject
 
 if TYPE_CHECKING:
     from flexbench.backends import Backend
@@ -38,6 +46,8 @@ if TYPE_CHECKING:
 
 STATIC_RGBA = (0.62, 0.64, 0.68, 1.0)
 MOVING_RGBA = (0.92, 0.46, 0.14, 1.0)
+ARM_RGBA = (0.20, 0.38, 0.80, 1.0)
+GRIPPER_RGBA = (0.18, 0.68, 0.30, 1.0)
 BACKGROUND_RGB = (1.0, 1.0, 1.0)  # where a renderer lets the background be set
 LIGHT_DIRECTION = (-0.3, 0.4, -1.0)  # one directional light, world frame (pointing from the light)
 AMBIENT = 0.35  # ambient light intensity where a renderer has one
@@ -93,13 +103,24 @@ class Camera:
     @staticmethod
     def framing(obj: ArticulatedObject, width: int = 320, height: int = 240, fovy_deg: float = 45.0) -> Camera:
         """The convention's view of `obj`, in its base frame (see the module docstring)."""
-        centre = (obj.bbox_min + obj.bbox_max) / 2.0
-        radius = float(np.linalg.norm(obj.bbox_max - obj.bbox_min)) / 2.0
         front = obj.link_transform(obj.target_link)[:3, :3] @ obj.handle_normal
         yaw = math.atan2(front[1], front[0]) if np.hypot(front[0], front[1]) > 1e-6 else 0.0
-        yaw += math.radians(30.0)
+        return Camera.orbit(np.stack([obj.bbox_min, obj.bbox_max]), yaw + math.radians(30.0), 0.6, width, height,
+                            fovy_deg)
+
+    @staticmethod
+    def scene_framing(points: np.ndarray, width: int = 320, height: int = 240, fovy_deg: float = 45.0) -> Camera:
+        """The convention's view of a robot scene whose `points` (k, 3) are in the arm's base frame."""
+        return Camera.orbit(points, math.radians(-110.0), 1.4, width, height, fovy_deg)
+
+    @staticmethod
+    def orbit(points: np.ndarray, yaw: float, fill: float, width: int, height: int, fovy_deg: float) -> Camera:
+        """Looking at the centre of the points' bounding box from azimuth `yaw`, 25 degrees up, far enough that
+        the box's bounding sphere fills `fill` of the vertical field of view."""
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        centre, radius = (lo + hi) / 2.0, float(np.linalg.norm(hi - lo)) / 2.0
         pitch = math.radians(25.0)
-        distance = radius / math.sin(0.6 * math.radians(fovy_deg) / 2.0)
+        distance = radius / math.sin(fill * math.radians(fovy_deg) / 2.0)
         direction = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
         return Camera(_triple(centre + distance * direction), _triple(centre), (0.0, 0.0, 1.0), width, height,
                       fovy_deg)
@@ -152,6 +173,113 @@ def object_meshes(obj: ArticulatedObject) -> tuple[VisualMesh, VisualMesh]:
     return merged(False, STATIC_RGBA), merged(True, MOVING_RGBA)
 
 
+@dataclass(frozen=True)
+class RobotModel:
+    """A robot as the renderers draw it: its URDF tree (the exporter's), one coloured mesh per link that has
+    geometry (in the link frame: arm links ARM_RGBA, gripper links GRIPPER_RGBA), and the joint names of a
+    RobotView's reads (arm joints, then gripper joints)."""
+
+    urdf: UrdfObject
+    meshes: dict[str, VisualMesh]
+    joint_names: tuple[str, ...]
+
+    def link_frames(self, arm_q: np.ndarray, gripper_q: np.ndarray) -> dict[str, np.ndarray]:
+        """Every link's 4x4 frame in the arm's base frame at the given arm and gripper joint positions."""
+        from flexbench.robots.maniskill import link_frames
+
+        return link_frames(self.urdf, dict(zip(self.joint_names, np.concatenate([arm_q, gripper_q]).tolist())))
+
+
+def _origin(element) -> np.ndarray:
+    """The 4x4 transform of a URDF <origin> element (identity when absent)."""
+    from flexbench.objects.urdf import rpy_matrix
+
+    T = np.eye(4)
+    if element is not None:
+        T[:3, :3] = rpy_matrix(*np.array(element.get("rpy", "0 0 0").split(), dtype=float))
+        T[:3, 3] = np.array(element.get("xyz", "0 0 0").split(), dtype=float)
+    return T
+
+
+@cache
+def robot_model(name: str) -> RobotModel:
+    """The robot `name` from the exporter's URDF in the user cache (exported first if missing): its joint tree and
+    the collision meshes and boxes of each link (the exporter writes no visual-only geometry), merged per link.
+    The file is the exporter's own, read directly (the object reader's limits refuse e.g. the UR5e's 4 pi joints)."""
+    import xml.etree.ElementTree as ET
+
+    from flexbench.backends.conformance import box_part
+    from flexbench.execution.recording import cached_robot_urdf
+    from flexbench.objects.mesh import read_mesh
+    from flexbench.objects.urdf import UrdfJoint, UrdfLink
+    from flexbench.robots import robot
+
+    desc = robot(name)
+    path = cached_robot_urdf(name)
+    root = ET.fromstring(path.read_text())
+    gripper = set(desc.gripper.links)
+    links, meshes = {}, {}
+    for link in root.iter("link"):
+        link_name = link.get("name")
+        links[link_name] = UrdfLink(link_name, 0, [], [])
+        parts = []
+        for collision in link.iter("collision"):
+            T = _origin(collision.find("origin"))
+            mesh, box = collision.find("geometry/mesh"), collision.find("geometry/box")
+            if mesh is not None:
+                raw = read_mesh(path.parent / mesh.get("filename"), Path(mesh.get("filename")), path.parent)
+                vertices, faces = raw.vertices, raw.faces
+            elif box is not None:  # the finger pads
+                half = np.array(box.get("size").split(), dtype=float) / 2.0
+                part = box_part(-half, half)
+                vertices, faces = part.vertices, part.faces
+            else:
+                continue
+            parts.append((vertices @ T[:3, :3].T + T[:3, 3], np.asarray(faces, dtype=np.int64)))
+        if parts:
+            offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+            meshes[link_name] = VisualMesh(np.concatenate([v for v, _ in parts]),
+                                           np.concatenate([f + o for (_, f), o in zip(parts, offsets)]),
+                                           GRIPPER_RGBA if link_name in gripper else ARM_RGBA)
+    joints = []
+    for joint in root.iter("joint"):
+        axis = joint.find("axis")
+        joints.append(UrdfJoint(joint.get("name"), joint.get("type"), joint.find("parent").get("link"),
+                                joint.find("child").get("link"), _origin(joint.find("origin")),
+                                np.array((axis.get("xyz") if axis is not None else "1 0 0").split(), dtype=float),
+                                0.0, 0.0, False, 0))
+    children = {j.child for j in joints}
+    base = next(n for n in links if n not in children)
+    return RobotModel(UrdfObject(name, links, joints, base), meshes, (*desc.arm_joint_names, *desc.gripper.joint_names))
+
+
+@dataclass(frozen=True)
+class ArmOfInstance:
+    """The arm a robot scene's instance carries: its model, its row in `backend.robots`, its base's world pose."""
+
+    model: RobotModel
+    row: int
+    base: np.ndarray  # (4, 4)
+
+    @staticmethod
+    def find(backend: Backend, instance: int) -> ArmOfInstance | None:
+        """The instance's arm, or None when the scene has no robot there."""
+        view, placements = backend.robots, (backend.spec.robots if backend.spec is not None else ())
+        if view is None or instance >= len(placements) or placements[instance] is None:
+            return None
+        x, y, z, yaw = placements[instance].pose
+        base = np.eye(4)
+        base[:3, :3], base[:3, 3] = yaw_matrix(yaw), (x, y, z)
+        row = int(np.flatnonzero(view.instances == instance)[0])
+        return ArmOfInstance(robot_model(view.description.name), row, base)
+
+    def link_poses(self, backend: Backend) -> list[np.ndarray]:
+        """World 4x4 poses of the model's meshes (in `model.meshes` order) at the backend's joint reads."""
+        view = backend.robots
+        frames = self.model.link_frames(view.arm_positions()[self.row], view.gripper_positions()[self.row])
+        return [self.base @ frames[name] for name in self.model.meshes]
+
+
 def pose_matrix(pose: np.ndarray) -> np.ndarray:
     """4x4 transform of a pose (x, y, z, qw, qx, qy, qz)."""
     T = np.eye(4)
@@ -174,25 +302,45 @@ def to_uint8(rgb: np.ndarray) -> np.ndarray:
 
 
 class Renderer(ABC):
-    """Draws one instance of a backend's scene from the convention's camera; `render()` gives (H, W, 3) uint8."""
+    """Draws one instance of a backend's scene from the convention's camera; `render()` gives (H, W, 3) uint8.
+    `parts` are the meshes drawn: the object's static and moving parts, then, in a robot scene, the arm's links
+    (unless `robot` is False: the same view without the arm)."""
 
-    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240) -> None:
+    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240,
+                 robot: bool = True) -> None:
         if not 0 <= instance < backend.num_instances:
             raise RenderError(f"instance {instance} out of range for {backend.num_instances} instances")
         self.backend = backend
         self.instance = instance
         self.object = backend.objects[instance]
-        self.camera = Camera.framing(self.object, width, height)  # in the base frame
-        self.static_mesh, self.moving_mesh = object_meshes(self.object)
+        self.arm = ArmOfInstance.find(backend, instance)
+        self.draw_arm = robot and self.arm is not None
+        self.parts: list[VisualMesh] = list(object_meshes(self.object))
+        if self.arm is None:
+            self.camera = Camera.framing(self.object, width, height)  # in the object's base frame
+            return
+        to_arm = np.linalg.inv(self.arm.base)  # the camera's bounds: the object and the arm as they are now
+        meshes = self.parts + list(self.arm.model.meshes.values())
+        frames = [to_arm @ T for T in [*instance_poses(backend, instance), *self.arm.link_poses(backend)]]
+        points = np.concatenate([m.vertices @ T[:3, :3].T + T[:3, 3] for m, T in zip(meshes, frames)])
+        self.camera = Camera.scene_framing(points, width, height)  # in the arm's base frame
+        if self.draw_arm:
+            self.parts = meshes
+
+    def part_poses(self) -> list[np.ndarray]:
+        """World 4x4 poses of `parts` now, from the backend's reads."""
+        arm = self.arm.link_poses(self.backend) if self.draw_arm else []
+        return [*instance_poses(self.backend, self.instance), *arm]
 
     def render(self) -> np.ndarray:
         """The instance now, as the backend's reads place it."""
-        base, link = instance_poses(self.backend, self.instance)
-        return self._draw(base, link, self.camera.transformed(base))
+        poses = self.part_poses()
+        anchor = poses[0] if self.arm is None else self.arm.base
+        return self._draw(poses, self.camera.transformed(anchor))
 
     @abstractmethod
-    def _draw(self, base: np.ndarray, link: np.ndarray, camera: Camera) -> np.ndarray:
-        """Draw the static mesh at `base`, the moving mesh at `link` (world, 4x4) seen by the world `camera`."""
+    def _draw(self, poses: list[np.ndarray], camera: Camera) -> np.ndarray:
+        """Draw `parts[k]` at `poses[k]` (world, 4x4) seen by the world `camera`."""
 
     def close(self) -> None:
         """Free the renderer's graphics resources."""
@@ -204,15 +352,17 @@ class Renderer(ABC):
         self.close()
 
 
-def make_renderer(backend: Backend, instance: int = 0, width: int = 320, height: int = 240) -> Renderer:
-    """The renderer its class attribute `renderer` ("module:Class") names for `backend`; RenderError if none or
-    if the graphics library it needs is missing (the message says what to install)."""
+def make_renderer(backend: Backend, instance: int = 0, width: int = 320, height: int = 240,
+                  robot: bool = True) -> Renderer:
+    """The renderer its class attribute `renderer` ("module:Class") names for `backend` (drawing the instance's
+    arm too in a robot scene, unless `robot` is False); RenderError if none or if the graphics library it needs is
+    missing (the message says what to install)."""
     path = getattr(type(backend), "renderer", None)
     if not path:
         raise RenderError(f"backend {backend.name!r} declares no renderer")
     module, _, name = path.partition(":")
     cls = getattr(importlib.import_module(module), name)
-    return cls(backend, instance, width, height)
+    return cls(backend, instance, width, height, robot)
 
 
 def save_frames(path: Path, frames: list[np.ndarray], fps: float) -> None:
@@ -260,6 +410,72 @@ def episode_frames(backend: str, obj: ArticulatedObject, policy: str | None = No
         return frames
     finally:
         env.close()
+
+
+class TrialPictures:
+    """Pictures of trial 0 of a robot executor's batch, taken on the executor's recorder seam (`capture(run)` after
+    every control step, `end_batch` when the trials end): every `every`-th control step (steps 0, every, ...
+    counted from the first), or only step `frame`, or with neither the state the trial ends in."""
+
+    def __init__(self, width: int = 320, height: int = 240, every: int | None = None, frame: int | None = None,
+                 progress: Callable[[], None] = lambda: None) -> None:
+        self.size, self.every, self.frame, self.progress = (width, height), every, frame, progress
+        self.frames: list[np.ndarray] = []
+        self.steps = 0
+        self.failure = ""
+        self._renderer: Renderer | None = None
+
+    def begin_batch(self) -> None:
+        """The executor's start of a batch (nothing to picture before the first control step)."""
+
+    def capture(self, run) -> None:
+        """After control step `self.steps` of `run` (a flexbench.execution.executor.Execution)."""
+        step, self.steps = self.steps, self.steps + 1
+        if self.every is not None and step % self.every == 0 or step == self.frame:
+            self.frames.append(self._picture(run.backend))
+        self.progress()
+
+    def end_batch(self, obj, config, yaw, sim_version, failures: list[str], chi) -> None:
+        """The trials ended (RobotRecorder's signature): keep trial 0's failure; picture the last state if asked."""
+        self.failure = failures[0]
+        if self.every is None and self.frame is None:
+            self.frames.append(self._picture(self._renderer.backend))
+
+    def _picture(self, backend: Backend) -> np.ndarray:
+        if self._renderer is None:
+            self._renderer = make_renderer(backend, 0, *self.size)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+
+
+def robot_episode_frames(backend: str, obj: ArticulatedObject, robot: str, policy: str = "analytic",
+                         steps: int = 100, seed: int = 0, width: int = 320, height: int = 240,
+                         every: int | None = None, frame: int | None = None,
+                         progress: Callable[[], None] = lambda: None) -> tuple[list[np.ndarray], int, str]:
+    """Pictures of one robot executor trial of `obj` (flexbench.execution: grasp, probe, then `policy` for up to
+    `steps` control steps) on `backend` with `robot`, at the executor's yaw for `seed` (TrialPictures says which
+    steps). Returns the pictures, the control steps the trial ran and its failure ("" for a success)."""
+    from flexbench.baselines import resolve_policy
+    from flexbench.envs.force_space import EnvConfigError
+    from flexbench.execution.executor import ExecConfig, execute_object
+
+    actor = resolve_policy(policy).policy
+    if actor.joint not in (None, obj.joint_type):
+        raise EnvConfigError(f"policy {policy!r} controls {actor.joint} joints; {obj.folder} is {obj.joint_type}")
+    config = ExecConfig(robot=robot, backend=backend, trials=1, seed=seed, episode_steps=steps)
+    pictures = TrialPictures(width, height, every, frame, progress)
+    try:
+        batch = execute_object(actor, obj, config, recorder=pictures)
+    finally:
+        pictures.close()
+    if not pictures.steps:
+        raise RenderError(f"the {robot} trial did not run: {batch.failures[0]}")
+    if frame is not None and frame >= pictures.steps:
+        raise EnvConfigError(f"--frame {frame}: the trial ran {pictures.steps} control steps (0 .. {pictures.steps - 1})")
+    return pictures.frames, pictures.steps, pictures.failure
 
 
 class SlotPictures:

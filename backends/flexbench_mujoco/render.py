@@ -1,4 +1,4 @@
-"""MuJoCo offscreen rendering of one instance: a small MjModel of the two coloured meshes on mocap bodies, posed
+"""MuJoCo offscreen rendering of one instance: a small MjModel of the coloured meshes (object parts, arm links) on mocap bodies, posed
 each frame from the backend's reads, drawn through EGL (or OSMesa with MUJOCO_GL=osmesa) without a display.
 
 The GL context is made here (not through `mujoco.Renderer`, whose choice is fixed by MUJOCO_GL when mujoco is
@@ -51,8 +51,9 @@ def _add_part(spec: mujoco.MjSpec, name: str, mesh: VisualMesh) -> None:
 class MujocoRenderer(Renderer):
     """One instance drawn by MuJoCo's OpenGL renderer from the shared camera."""
 
-    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240) -> None:
-        super().__init__(backend, instance, width, height)
+    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240,
+                 robot: bool = True) -> None:
+        super().__init__(backend, instance, width, height, robot)
         spec = mujoco.MjSpec()
         spec.visual.global_.offwidth, spec.visual.global_.offheight = width, height
         spec.visual.headlight.ambient = [AMBIENT] * 3
@@ -62,14 +63,14 @@ class MujocoRenderer(Renderer):
                          rgb2=list(BACKGROUND_RGB), width=8, height=8)
         spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=list(LIGHT_DIRECTION),
                                  diffuse=[0.7] * 3, castshadow=False)
-        _add_part(spec, "static", self.static_mesh)
-        _add_part(spec, "moving", self.moving_mesh)
+        for k, mesh in enumerate(self.parts):
+            _add_part(spec, f"part{k}", mesh)
         spec.worldbody.add_camera(name="view", fovy=self.camera.fovy_deg)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self._context = _gl_context(width, height)
         self._context.make_current()
-        self._scene = mujoco.MjvScene(self.model, maxgeom=16)
+        self._scene = mujoco.MjvScene(self.model, maxgeom=len(self.parts) + 8)
         self._mjr = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self._release = weakref.finalize(self, _free, self._mjr, self._context)
@@ -79,8 +80,8 @@ class MujocoRenderer(Renderer):
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.zeros((height, width, 3), dtype=np.uint8)
 
-    def _draw(self, base: np.ndarray, link: np.ndarray, camera: Camera) -> np.ndarray:
-        for k, T in enumerate((base, link)):
+    def _draw(self, poses: list[np.ndarray], camera: Camera) -> np.ndarray:
+        for k, T in enumerate(poses):
             self.data.mocap_pos[k] = T[:3, 3]
             mujoco.mju_mat2Quat(self.data.mocap_quat[k], np.ascontiguousarray(T[:3, :3]).ravel())
         self.model.cam_pos[0] = camera.eye

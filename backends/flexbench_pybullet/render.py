@@ -1,4 +1,4 @@
-"""PyBullet rendering of one instance with its CPU TinyRenderer (no display, no GPU): the two coloured meshes as
+"""PyBullet rendering of one instance with its CPU TinyRenderer (no display, no GPU): the coloured meshes (object parts, arm links) as
 visual-only bodies in a DIRECT client of their own, posed each frame from the backend's reads. The physics client
 is left untouched (its bodies carry collision shapes only)."""
 
@@ -18,15 +18,16 @@ from flexbench_pybullet.quiet import pybullet, quiet_c_output
 class PybulletRenderer(Renderer):
     """One instance drawn by PyBullet's TinyRenderer from the shared camera."""
 
-    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240) -> None:
-        super().__init__(backend, instance, width, height)
+    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240,
+                 robot: bool = True) -> None:
+        super().__init__(backend, instance, width, height, robot)
         with quiet_c_output():
             self._client = pybullet.connect(pybullet.DIRECT)
         if self._client < 0:
             raise RenderError("PyBullet could not start a DIRECT-mode client for rendering")
         self._disconnect = weakref.finalize(self, pybullet.disconnect, physicsClientId=self._client)
         with quiet_c_output():
-            self._bodies = [self._add_part(mesh) for mesh in (self.static_mesh, self.moving_mesh)]
+            self._bodies = [self._add_part(mesh) for mesh in self.parts]
         aspect = width / height
         self._projection = pybullet.computeProjectionMatrixFOV(self.camera.fovy_deg, aspect, CAMERA_NEAR, CAMERA_FAR,
                                                                physicsClientId=self._client)
@@ -43,8 +44,8 @@ class PybulletRenderer(Renderer):
             raise RenderError(f"PyBullet could not create a visual shape of {len(mesh.faces)} triangles")
         return pybullet.createMultiBody(baseMass=0.0, baseVisualShapeIndex=shape, physicsClientId=self._client)
 
-    def _draw(self, base: np.ndarray, link: np.ndarray, camera: Camera) -> np.ndarray:
-        for body, T in zip(self._bodies, (base, link)):
+    def _draw(self, poses: list[np.ndarray], camera: Camera) -> np.ndarray:
+        for body, T in zip(self._bodies, poses):
             if body >= 0:
                 quat = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()  # x, y, z, w
                 pybullet.resetBasePositionAndOrientation(body, T[:3, 3].tolist(), quat, physicsClientId=self._client)

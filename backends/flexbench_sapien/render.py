@@ -1,8 +1,10 @@
 """SAPIEN rendering of one instance through Vulkan (Mesa's software lavapipe on a CPU machine): a render-only
-scene holding the two coloured meshes, posed each frame from the backend's reads.
+scene holding the coloured meshes (object parts, arm links), posed each frame from the backend's reads.
 
 The physics scene stays render-free (it needs no Vulkan device, and SAPIEN drops visuals without one), so the
-picture comes from a second scene with a `RenderSystem` and no physics, built only when a picture is asked for.
+picture comes from a second scene with a `RenderSystem` and no physics, built only when a picture is asked for;
+a robot's links go into it as triangle meshes like the object's (flexbench.render.robot_model), never through
+SAPIEN's URDF loader.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ def _pose(T: np.ndarray) -> sapien.Pose:
 class SapienRenderer(Renderer):
     """One instance drawn by SAPIEN's Vulkan renderer from the shared camera."""
 
-    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240) -> None:
-        super().__init__(backend, instance, width, height)
+    def __init__(self, backend: Backend, instance: int = 0, width: int = 320, height: int = 240,
+                 robot: bool = True) -> None:
+        super().__init__(backend, instance, width, height, robot)
         try:
             system = sapien.render.RenderSystem()
         except RuntimeError as exc:
@@ -31,7 +34,7 @@ class SapienRenderer(Renderer):
         self.scene = sapien.Scene([system])
         self.scene.set_ambient_light([AMBIENT] * 3)
         self.scene.add_directional_light(list(LIGHT_DIRECTION), [0.7] * 3)
-        self._entities = [self._add_part(mesh) for mesh in (self.static_mesh, self.moving_mesh)]
+        self._entities = [self._add_part(mesh) for mesh in self.parts]
         fovy = np.deg2rad(self.camera.fovy_deg)
         self._camera = self.scene.add_camera("view", width, height, fovy, CAMERA_NEAR, CAMERA_FAR)
 
@@ -52,8 +55,8 @@ class SapienRenderer(Renderer):
         self.scene.add_entity(entity)
         return entity
 
-    def _draw(self, base: np.ndarray, link: np.ndarray, camera: Camera) -> np.ndarray:
-        for entity, T in zip(self._entities, (base, link)):
+    def _draw(self, poses: list[np.ndarray], camera: Camera) -> np.ndarray:
+        for entity, T in zip(self._entities, poses):
             entity.set_pose(_pose(T))
         # SAPIEN cameras look along +x with y to the left and z up: columns -z, -x, +y of the OpenGL frame.
         gl = camera.pose()
