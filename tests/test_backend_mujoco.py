@@ -4,6 +4,7 @@ hold, reads are current, instances are independent. Cross-backend conformance li
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -378,3 +379,45 @@ def test_mujoco_batched_reads_equal_mujocos_own_jacobian_and_inertia(name: str) 
         np.testing.assert_array_equal(v.mass_matrices()[arm], full[np.ix_(dofs, dofs)])
         np.testing.assert_allclose(v.ee_twists()[arm], np.vstack([jacp, jacr]) @ d.qvel, atol=1e-12)
     scene.close()
+
+
+def test_robot_step_reuses_the_last_mj_step1_only_while_nothing_changed(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A robot step's first substep skips mj_step1 when the previous step's last mj_step1 ran on the same state and
+    model: bit-identical to always running it, through joint-state, physics, base-pose and direct MjData writes."""
+    from flexbench.backends.testing_robots import robot_scene
+    from flexbench.control import OSC
+
+    b, reference = robot_scene("mujoco"), robot_scene("mujoco")
+    reference._step1_current = lambda: False
+    calls = []
+    step1 = mujoco.mj_step1
+    monkeypatch.setattr(mujoco, "mj_step1", lambda m, d: (calls.append(d), step1(m, d)))
+    first = {}  # per backend: what mj_step1 computes, as the first substep's callback sees it
+
+    def callback(x: MujocoBackend) -> Callable[[int], None]:
+        osc, d = OSC(x.robots).substep_callback(), x.data
+
+        def on_substep(k: int) -> None:
+            if k == 0:
+                first[x] = np.concatenate([d.qM, d.qfrc_bias, d.qfrc_passive, d.subtree_com.ravel(), d.cinert.ravel()])
+            osc(k)
+
+        return on_substep
+
+    callbacks = [callback(x) for x in (b, reference)]
+    writes = [lambda x: None, lambda x: None,
+              lambda x: x.set_joint_state(np.arange(2), np.array([0.05, 0.1]), np.array([0.3, -0.2])),
+              lambda x: x.set_physics(np.array([0, 1]), damping=np.array([5.0, 0.5])),
+              lambda x: x.set_base_poses(np.array([1]), np.array([[0.0, 3.0, 0.0, 0.02]])),
+              lambda x: x.data.qvel.__setitem__(x.robots._arm_dadr[0, 2], 0.1),
+              lambda x: x.robots.set_joint_state(np.array([1]), np.add(x.robots.description.home, 0.05))]
+    for k, write in enumerate(writes):
+        for x, on_substep in zip((b, reference), callbacks):
+            write(x)
+            calls.clear()
+            x.step(on_substep)
+            if x is b and k == 1:  # a step after a step: the first substep reuses the last step's mj_step1
+                assert len(calls) == b.config.substeps
+        np.testing.assert_array_equal(first[b], first[reference])
+        np.testing.assert_array_equal(b.data.qpos, reference.data.qpos)
+        np.testing.assert_array_equal(b.robots.bias_forces(), reference.robots.bias_forces())

@@ -10,7 +10,9 @@ the force as a body wrench instead: xfrc_applied of the target body holds F and 
 mass c, recomputed every substep between mj_step1 and mj_step2 (the point stays where it was held, the body
 moves), which is what mj_applyFT would give; its rows are cleared after the step. Poses in MjData are stale after mj_step (they lag one substep), so each step ends
 with mj_kinematics, cheap next to the substeps. With `on_substep`, each substep is mj_step1 (kinematics, inertia,
-bias of the current state), the callback, mj_step2 (forces and integration).
+bias of the current state), the callback, mj_step2 (forces and integration). With robots, a step ends with
+mj_step1 (the robot reads current; it runs the kinematics too), and the next step's first substep reuses it
+while the joint state, the active equalities and the model are unchanged.
 
 Contact forces on the target links are MuJoCo's cfrc_ext (mj_rnePostConstraint), computed when first read after
 a step. set_physics scales the moving subtree's masses and inertias, writes dof damping/frictionloss and the
@@ -111,6 +113,10 @@ class MujocoBackend(Backend):
         self._arm_cross, self._moment = np.zeros((n, 3, 3)), np.zeros((n, 3))  # [F]x and p x F of the held force
         self._com, self._torque = np.zeros((n, 3)), np.zeros((n, 3))
         self._contact_stale = True
+        # What the last mj_step1 ran on (joint state, active equalities; model edits clear _step1_valid): a step
+        # whose state is still that one skips its first substep's mj_step1, the previous step's last call.
+        self._step1_qpos, self._step1_qvel = np.zeros(self.model.nq), np.zeros(self.model.nv)
+        self._step1_eq, self._step1_valid = np.zeros(self.model.neq, dtype=d.eq_active.dtype), False
         for body, probe in zip(idx.probe_body, spec.probes):
             d.xfrc_applied[body, :3] = probe.force
         d.qpos[idx.qpos_adr] = [sm.lower for sm in idx.sim_models]
@@ -150,6 +156,7 @@ class MujocoBackend(Backend):
 
     def _set_base_poses(self, ids: np.ndarray, poses: np.ndarray) -> None:
         bodies = self.index.root_body[ids]
+        self._step1_valid = False
         self.model.body_pos[bodies] = poses[:, :3]
         self.model.body_quat[bodies] = yaw_quat(poses[:, 3])
         self._refresh_axes()
@@ -195,7 +202,8 @@ class MujocoBackend(Backend):
             mujoco.mj_step(m, d, nstep=self.config.substeps)
         else:
             for k in range(self.config.substeps):
-                mujoco.mj_step1(m, d)
+                if k or not self._step1_current():
+                    mujoco.mj_step1(m, d)
                 self._control_substep(k, on_substep)
                 if self._pushing:
                     self._set_wrench_torque()
@@ -203,6 +211,7 @@ class MujocoBackend(Backend):
             if self.robots is not None:
                 self._update_contact_forces()  # before mj_step1 rebuilds the constraints the solver's forces are for
                 mujoco.mj_step1(m, d)  # the robot reads (J, M, bias) current after the step
+                self._mark_step1()
                 self.robots.sync()
         if self._pushing:
             d.xfrc_applied[self.index.moving_body] = 0.0
@@ -211,9 +220,24 @@ class MujocoBackend(Backend):
             self._qfrc.fill(0.0)
         else:
             d.qfrc_applied[self.index.dof_adr] = 0.0
-        mujoco.mj_kinematics(m, d)
+        if self.robots is None:  # with robots, the last mj_step1 ran the kinematics of the current state
+            mujoco.mj_kinematics(m, d)
         self._read()
         self._contact_stale = self.robots is None
+
+    def _mark_step1(self) -> None:
+        """Remember the state mj_step1 has just run on."""
+        d = self.data
+        np.copyto(self._step1_qpos, d.qpos)
+        np.copyto(self._step1_qvel, d.qvel)
+        np.copyto(self._step1_eq, d.eq_active)
+        self._step1_valid = True
+
+    def _step1_current(self) -> bool:
+        """Whether the last mj_step1 ran on the current state and model (nothing has changed them since)."""
+        d = self.data
+        return (self._step1_valid and np.array_equal(d.qpos, self._step1_qpos)
+                and np.array_equal(d.qvel, self._step1_qvel) and np.array_equal(d.eq_active, self._step1_eq))
 
     # ---- whole-object reads ---------------------------------------------------------------------------------
     def contact_forces(self) -> np.ndarray:
@@ -246,6 +270,7 @@ class MujocoBackend(Backend):
     def _set_physics(self, ids: np.ndarray, moving_mass: np.ndarray | None, damping: np.ndarray | None,
                      joint_friction: np.ndarray | None, contact_friction: np.ndarray | None) -> None:
         m, idx = self.model, self.index
+        self._step1_valid = False
         for k, i in enumerate(ids.tolist()):
             sm, dof = idx.sim_models[i], idx.dof_adr[i]
             if moving_mass is not None:

@@ -122,10 +122,18 @@ class MujocoRobotView(RobotView):
         cyclic = np.array([[1, 2, 0], [2, 0, 1]])[None, :, :, None]
         joints = 3 * arm_joint_ids[:, None, None, :]
         self._axis_pairs_at, self._anchor_pairs_at = joints + cyclic, joints + cyclic[:, ::-1]
-        self._tcp_pairs_at = 3 * self._ee_body[:, None, None, None] + cyclic[:, ::-1]
+        tcp_pairs_at = 3 * self._ee_body[:, None, None, None] + cyclic[:, ::-1]
+        self._tcp_pairs_at = np.broadcast_to(tcp_pairs_at, self._axis_pairs_at.shape).copy()  # no broadcast per substep
         self._axis_at = 3 * arm_joint_ids[:, None, :] + np.arange(3)[None, :, None]
         self._axis_pairs, self._lever_pairs = np.zeros(self._axis_pairs_at.shape), np.zeros(self._axis_pairs_at.shape)
         self._tcp_pairs = np.zeros(self._tcp_pairs_at.shape)
+        self._ee_position_at = 3 * self._ee_body[:, None] + np.arange(3)
+        self._ee_quat_at = 4 * self._ee_body[:, None] + np.arange(4)
+        # MjData's arrays viewed once (MjData owns their memory for its lifetime), flat where gathered by flat index.
+        self._qpos, self._qvel, self._qM, self._qfrc_bias = data.qpos, data.qvel, data.qM, data.qfrc_bias
+        self._qfrc_applied = data.qfrc_applied
+        self._xpos, self._xquat, self._xaxis, self._xanchor = (
+            a.reshape(-1) for a in (data.xpos, data.xquat, data.xaxis, data.xanchor))
         self._twist_column = self._ee_twist.reshape(self.num_arms, 6, 1)
         self._qd_column = self._qd.reshape(self.num_arms, -1, 1)
         # The bodies of each arm's gripper (for finger contact forces) and of every arm (to tell robot from world).
@@ -143,28 +151,28 @@ class MujocoRobotView(RobotView):
         self.weldable = bool(len(self._weld)) and bool((self._weld >= 0).all())
 
     def _sync(self) -> None:
-        d = self.data
-        np.take(d.qpos, self._arm_qadr, out=self._q)
-        np.take(d.qvel, self._arm_dadr, out=self._qd)
-        np.take(d.qpos, self._grip_qadr, out=self._gq)
-        np.take(d.qvel, self._grip_dadr, out=self._gqd)
-        self._ee_pose[:, :3] = d.xpos[self._ee_body]
-        self._ee_pose[:, 3:] = d.xquat[self._ee_body]
-        axis, anchor, tcp = d.xaxis.reshape(-1), d.xanchor.reshape(-1), d.xpos.reshape(-1)
-        np.take(axis, self._axis_pairs_at, out=self._axis_pairs)
-        np.take(tcp, self._tcp_pairs_at, out=self._tcp_pairs)
-        np.take(anchor, self._anchor_pairs_at, out=self._lever_pairs)
+        # mode="clip": the indices are valid by construction (no bounds check, no buffered copy into a contiguous out)
+        qpos, qvel, axis = self._qpos, self._qvel, self._xaxis
+        qpos.take(self._arm_qadr, out=self._q, mode="clip")
+        qvel.take(self._arm_dadr, out=self._qd, mode="clip")
+        qpos.take(self._grip_qadr, out=self._gq, mode="clip")
+        qvel.take(self._grip_dadr, out=self._gqd, mode="clip")
+        self._xpos.take(self._ee_position_at, out=self._ee_pose[:, :3], mode="clip")
+        self._xquat.take(self._ee_quat_at, out=self._ee_pose[:, 3:], mode="clip")
+        axis.take(self._axis_pairs_at, out=self._axis_pairs, mode="clip")
+        self._xpos.take(self._tcp_pairs_at, out=self._tcp_pairs, mode="clip")
+        self._xanchor.take(self._anchor_pairs_at, out=self._lever_pairs, mode="clip")
         np.subtract(self._tcp_pairs, self._lever_pairs, out=self._lever_pairs)
         np.multiply(self._axis_pairs, self._lever_pairs, out=self._lever_pairs)
         np.subtract(self._lever_pairs[:, 0], self._lever_pairs[:, 1], out=self._jac[:, :3])
-        self._jac[:, 3:] = axis[self._axis_at]
-        np.take(d.qM, self._mass_adr, out=self._mass)
-        np.take(d.qfrc_bias, self._arm_dadr, out=self._bias)
+        axis.take(self._axis_at, out=self._jac[:, 3:], mode="clip")
+        self._qM.take(self._mass_adr, out=self._mass, mode="clip")
+        self._qfrc_bias.take(self._arm_dadr, out=self._bias, mode="clip")
         np.matmul(self._jac, self._qd_column, out=self._twist_column)
 
     def _actuate(self, arm_tau: np.ndarray, gripper_tau: np.ndarray) -> None:
-        np.put(self.data.qfrc_applied, self._arm_dadr, arm_tau)
-        np.put(self.data.qfrc_applied, self._driven_dadr, gripper_tau)
+        self._qfrc_applied.put(self._arm_dadr, arm_tau, mode="clip")
+        self._qfrc_applied.put(self._driven_dadr, gripper_tau, mode="clip")
 
     def _set_state(self, arms: np.ndarray, q: np.ndarray, qd: np.ndarray, gripper_q: np.ndarray) -> None:
         d = self.data

@@ -68,6 +68,7 @@ class RobotView(ABC):
         self._jac, self._mass, self._bias = np.zeros((n, 6, dof)), np.zeros((n, dof, dof)), np.zeros((n, dof))
         self._tau = np.zeros((n, dof))
         self._torque_limit = description.torque_limits  # built once: the description builds it on every access
+        self._torque_floor = -self._torque_limit
         gripper = description.gripper
         self._driven = np.array([gripper.joint_names.index(j) for j in gripper.driven])
         self._open, self._closed = np.array(gripper.open_q), np.array(gripper.closed_q)
@@ -145,7 +146,7 @@ class RobotView(ABC):
             bad = self.instances[~np.isfinite(tau).all(axis=1)]
             raise BackendError(f"non-finite arm torques for instance(s) {bad.tolist()}")
         np.minimum(tau, self._torque_limit, out=self._tau)
-        np.maximum(self._tau, -self._torque_limit, out=self._tau)
+        np.maximum(self._tau, self._torque_floor, out=self._tau)
 
     def set_gripper(self, closure: np.ndarray, force_limit: np.ndarray | float | None = None) -> None:
         """Drive each gripper to `closure` (N,) in [0 open, 1 closed] with effort bounded by `force_limit`
@@ -219,9 +220,11 @@ class RobotView(ABC):
     def actuate(self) -> None:
         """Write the held arm torques and this substep's gripper drive into the simulator."""
         gripper, drive, damping = self.description.gripper, self._gripper_tau, self._gripper_damping
-        np.subtract(self._gripper_target, self._gq[:, self._driven], out=drive)
+        self._gq.take(self._driven, axis=1, out=drive, mode="clip")  # the driven joints, gathered in place
+        np.subtract(self._gripper_target, drive, out=drive)
         drive *= gripper.kp
-        np.multiply(self._gqd[:, self._driven], gripper.kd, out=damping)
+        self._gqd.take(self._driven, axis=1, out=damping, mode="clip")
+        damping *= gripper.kd
         drive -= damping
         np.minimum(drive, self._force_limit, out=drive)
         np.maximum(drive, -self._force_limit, out=drive)

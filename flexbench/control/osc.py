@@ -136,9 +136,10 @@ class OSC:
         self.target_position = view.ee_poses()[:, :3].copy()
         self.target_quat = view.ee_poses()[:, 3:].copy()
         self.invalid = np.zeros(n, dtype=bool)
-        # Preallocated per-substep buffers: the saddle-point system, its right-hand side [p; w] and the pieces.
-        self._kkt = np.zeros((n, dof + task, dof + task))
-        self._rhs = np.zeros((n, dof + task, 1))
+        # Preallocated per-substep buffers: the saddle-point system and its right-hand side [p; w] side by side
+        # in one buffer (one sum tests both for finiteness), and the pieces.
+        self._system = np.zeros((n, dof + task, dof + task + 1))
+        self._kkt, self._rhs = self._system[..., :-1], self._system[..., -1:]
         self._kkt_blocks = (self._kkt[:, :dof, :dof], self._kkt[:, dof:, :dof], self._kkt[:, :dof, dof:])
         self._posture_torque, self._wrench = self._rhs[:, :dof], self._rhs[:, dof:, 0]
         self._posture_error, self._damping = np.zeros((n, dof, 1)), np.zeros((n, dof))
@@ -155,6 +156,7 @@ class OSC:
         self._kp, self._kd = np.array(kp[:task]), np.array(kd[:task]) * c.damping_ratio
         self._null_kd = 2.0 * np.sqrt(c.null_kp)
         self._limit = np.asarray(view.description.torque_limits, dtype=np.float64)
+        self._floor = -self._limit
 
     def set_targets(self, position: np.ndarray, quat: np.ndarray | None = None) -> None:
         """End-effector targets: world positions (N, 3) and, in pose mode, orientations (N, 4) w, x, y, z
@@ -204,10 +206,12 @@ class OSC:
         np.multiply(twist[:, :task], self._kd, out=self._velocity_term)
         self._wrench -= self._velocity_term
         mass_block, task_block, task_transpose = self._kkt_blocks
-        mass_block[:], task_block[:], task_transpose[:] = M, J, np.swapaxes(J, 1, 2)
+        np.copyto(mass_block, M)
+        np.copyto(task_block, J)
+        np.copyto(task_transpose, J.transpose(0, 2, 1))
         # Every read that enters tau is in K, [p; w] or bias (NaN or inf there makes a sum non-finite): one test
         # for the batch, then one per arm only when it fails; invalid arms solve an identity system, get zero torque.
-        all_finite = math.isfinite(self._kkt.sum() + self._rhs.sum() + bias.sum())
+        all_finite = math.isfinite(self._system.sum() + bias.sum())
         if all_finite:
             self.invalid[:] = False
         else:
@@ -216,20 +220,20 @@ class OSC:
             self._rhs[self.invalid] = 0.0
         explicit = (mass_block, task_block, self._wrench, self._posture_torque[..., 0])  # sanitised reads
         if c.decoupled and task == 6:
-            task_force = _inverse_task_force(*explicit, decoupled=True)
+            z = -_inverse_task_force(*explicit, decoupled=True)[..., None]
         else:
             try:
-                task_force = -np.linalg.solve(self._kkt, self._rhs)[:, -task:]
+                z = np.linalg.solve(self._kkt, self._rhs)[:, -task:]
             except np.linalg.LinAlgError:  # an exactly singular Jacobian: robosuite's pseudo-inverse
-                task_force = _inverse_task_force(*explicit, decoupled=False)
-        np.matmul(task_transpose, task_force.reshape(len(J), task, 1), out=self._task_torque)
+                z = -_inverse_task_force(*explicit, decoupled=False)[..., None]
+        np.matmul(task_transpose, z, out=self._task_torque)  # tau = p - J^T z + bias
         tau = self._tau
-        np.add(self._posture_torque[..., 0], self._task_torque[..., 0], out=tau)
+        np.subtract(self._posture_torque[..., 0], self._task_torque[..., 0], out=tau)
         tau += bias
         if not all_finite:
             tau[self.invalid] = 0.0
         np.minimum(tau, self._limit, out=tau)
-        np.maximum(tau, -self._limit, out=tau)
+        np.maximum(tau, self._floor, out=tau)
         return tau
 
     def substep_callback(self) -> Callable[[int], None]:
