@@ -32,7 +32,7 @@ import numpy as np
 from flexbench.backends import SimConfig, make_backend
 from flexbench.envs.frames import TINY, axis_frames, rotate, rotate_back
 from flexbench.geometry import rotate_yaw, transform_points
-from flexbench.envs.rewards import REWARD_VARIANTS, FlexCodeReward, flex_code_reward, paper_reward
+from flexbench.envs.rewards import REWARD_VARIANTS, FlexCodeReward, step_reward
 from flexbench.objects.model import ArticulatedObject, FlexJointType
 from flexbench.profiles import EpisodePhysics, ProfileError, load_profile
 from flexbench.records import STATE_DIM, EpisodeMeta, StepRecord  # STATE_DIM: the paper's state [h, second vector]
@@ -360,10 +360,7 @@ class ForceSpaceEnv:
         self.cos *= np.sign(dq) * self.running
         was_success = self.success
         success = (q_new - self.lower) >= cfg.success_fraction * (self.upper - self.lower)
-        if cfg.reward == "paper":
-            r = paper_reward(along, dq, success & ~was_success, cfg.goal_reward)
-        else:
-            r = flex_code_reward(along, dq, success, was_success, cfg.flex_code)
+        r = step_reward(cfg.reward, along, dq, success, was_success, cfg.goal_reward, cfg.flex_code)
         np.multiply(r, self.running, out=self.reward)
         np.logical_and(success, self.running, out=self.success)  # in place: was_success is not read after this
 

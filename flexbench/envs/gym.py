@@ -185,14 +185,15 @@ def env_objects(joint: str, objects: Sequence[ArticulatedObject | str | os.PathL
     return [load_object(e.path, target_link=e.link, joint_type=e.joint_type, scale=e.scale) for e in entries]
 
 
-def env_config(**fields: Any) -> EnvConfig:
-    """An EnvConfig from keyword fields (None means the default); an unknown field is a one-line error."""
-    known = {f.name for f in dataclasses.fields(EnvConfig)}
+def env_config(config_class: type = EnvConfig, **fields: Any) -> Any:
+    """A `config_class` (EnvConfig, or another dataclass of settings) from keyword fields (None means the default);
+    an unknown field is a one-line error."""
+    known = {f.name for f in dataclasses.fields(config_class)}
     unknown = sorted(set(fields) - known)
     if unknown:
-        raise EnvConfigError(f"unknown env setting(s) {', '.join(unknown)}; expected EnvConfig fields: "
-                             f"{', '.join(sorted(known))}")
-    return EnvConfig(**{k: v for k, v in fields.items() if v is not None})
+        raise EnvConfigError(f"unknown env setting(s) {', '.join(unknown)}; expected {config_class.__name__} "
+                             f"fields: {', '.join(sorted(known))}")
+    return config_class(**{k: v for k, v in fields.items() if v is not None})
 
 
 def make_env(backend: str = "mujoco", joint: str = "prismatic", objects=None, split: str = "train",

@@ -48,3 +48,11 @@ def flex_code_reward(
     r += np.where(success, np.where(was_success, c.held_success, c.first_success), 0.0)
     r += np.where(was_success & ~success, c.fall_back, 0.0)
     return np.where(np.abs(dq) < c.stall_threshold, c.stall_reward, r)
+
+
+def step_reward(variant: str, along: np.ndarray, dq: np.ndarray, success: np.ndarray, was_success: np.ndarray,
+                goal_reward: float, constants: FlexCodeReward) -> np.ndarray:
+    """The step's reward (N,) of `variant` (one of REWARD_VARIANTS; arguments as in the two functions above)."""
+    if variant == "paper":
+        return paper_reward(along, dq, success & ~was_success, goal_reward)
+    return flex_code_reward(along, dq, success, was_success, constants)

@@ -302,55 +302,83 @@ class Execution:
     # ---- phase 3 ----------------------------------------------------------------------------------------------
     def run_policy(self, axes: np.ndarray, origins: np.ndarray) -> EpisodeMetrics:
         """Policy forces through the OSC until success or the step cap; the episode metrics of every trial."""
-        cfg, view, n = self.config, self.view, self.n
-        revolute = np.array([o.joint_type == "revolute" for o in self.backend.objects])
-        p0 = view.ee_poses()[:, :3].copy()
-        quat0 = view.ee_poses()[:, 3:].copy()
-        radial0 = p0 - origins
-        radial0 -= np.sum(radial0 * axes, axis=1, keepdims=True) * axes
-        success = np.zeros(n, dtype=bool)
-        length = np.zeros(n)
-        peak, force_sum, work, chi_sum = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-        states = np.zeros((n, 6))
-        running = self.running = self.active.copy()
-        self.phase, self.policy_state = "policy", states
-        for _ in range(cfg.episode_steps):
-            if not running.any():
+        self.start_policy(axes, origins)
+        for _ in range(self.config.episode_steps):
+            if not self.running.any():
                 break
-            p = view.ee_poses()[:, :3].copy()
-            q_before = self.backend.joint_positions().copy()
-            radial = p - origins
-            radial -= np.sum(radial * axes, axis=1, keepdims=True) * axes
-            states[:, :3], states[:, 3:] = axes, np.where(revolute[:, None], radial, p - p0)
-            states[~running] = IDLE_STATE
-            force = self.command_force = np.where(running[:, None], self.policy.act(states), 0.0)
-            # the hand turns with the estimated hinge: the angle the TCP has swept about the estimated axis
-            angle = np.where(revolute, np.arctan2(np.sum(cross(radial0, radial) * axes, axis=1),
-                                                  np.sum(radial0 * radial, axis=1)), 0.0)
-            turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
-            quat = relative_quat(turn, quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
-            self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
-            self.step()
-            self.check_grasp()
-            dx = view.ee_poses()[:, :3] - p
-            dq = self.backend.joint_positions() - q_before
-            norm = np.linalg.norm(force, axis=1)
-            cos = np.einsum("ni,ni->n", force, dx) / np.maximum(norm * np.linalg.norm(dx, axis=1), 1e-12)
-            live = running & self.active
-            length += live
-            peak = np.where(live, np.maximum(peak, norm), peak)
-            force_sum += np.where(live, norm, 0.0)
-            work += np.where(live, np.einsum("ni,ni->n", force, dx), 0.0)
-            chi_sum += np.where(live, np.sign(dq) * cos, 0.0)
-            opened = live & (self.open_fraction() >= cfg.success_fraction)
-            success |= opened
-            running &= self.active & ~opened
-        self.fail(np.flatnonzero(running), "timeout")
+            self.policy_step(self.policy.act(self.observe()))
+        return self.policy_metrics()
+
+    def start_policy(self, axes: np.ndarray, origins: np.ndarray) -> None:
+        """Begin phase 3 on the estimated axes and origins (N, 3): the TCP's start pose and the trials' sums
+        (`observe` and `policy_step` drive it, from `run_policy` or from outside: flexbench.envs.robot)."""
+        view, n = self.view, self.n
+        self.axes, self.origins = axes, origins
+        self.revolute = np.array([o.joint_type == "revolute" for o in self.backend.objects])
+        self.p0 = view.ee_poses()[:, :3].copy()
+        self.quat0 = view.ee_poses()[:, 3:].copy()
+        self.radial0 = self.radial(self.p0)
+        self.success = np.zeros(n, dtype=bool)
+        self.length = np.zeros(n)
+        self.peak, self.force_sum, self.work, self.chi_sum = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        self.running = self.active.copy()
+        self.phase, self.policy_state = "policy", np.zeros((n, 6))
+
+    def radial(self, p: np.ndarray) -> np.ndarray:
+        """The vectors (N, 3) from the estimated axes to points `p`, across the axes."""
+        r = p - self.origins
+        return r - np.sum(r * self.axes, axis=1, keepdims=True) * self.axes
+
+    def observe(self) -> np.ndarray:
+        """The policy's state (N, 6) from the TCP now: [h, radial] (revolute) or [h, p - p0] (prismatic) on the
+        estimate, IDLE_STATE for trials that stopped (a view of `policy_state`, rewritten every call)."""
+        p = self.view.ee_poses()[:, :3]
+        states = self.policy_state
+        states[:, :3], states[:, 3:] = self.axes, np.where(self.revolute[:, None], self.radial(p), p - self.p0)
+        states[~self.running] = IDLE_STATE
+        return states
+
+    def policy_step(self, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One control step of world forces `force` (N, 3; none for stopped trials) as OSC targets ahead of the
+        TCP, the grasp checked, success and the sums updated; returns the TCP's displacement (N, 3) and the
+        joint's change (N,) over the step."""
+        cfg, view, running, axes = self.config, self.view, self.running, self.axes
+        p = view.ee_poses()[:, :3].copy()
+        q_before = self.backend.joint_positions().copy()
+        radial = self.radial(p)
+        force = self.command_force = np.where(running[:, None], force, 0.0)
+        # the hand turns with the estimated hinge: the angle the TCP has swept about the estimated axis
+        angle = np.where(self.revolute, np.arctan2(np.sum(cross(self.radial0, radial) * axes, axis=1),
+                                                   np.sum(self.radial0 * radial, axis=1)), 0.0)
+        turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
+        quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
+        self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
+        self.step()
+        self.check_grasp()
+        dx = view.ee_poses()[:, :3] - p
+        dq = self.backend.joint_positions() - q_before
+        norm = np.linalg.norm(force, axis=1)
+        cos = np.einsum("ni,ni->n", force, dx) / np.maximum(norm * np.linalg.norm(dx, axis=1), 1e-12)
+        live = running & self.active
+        self.length += live
+        self.peak = np.where(live, np.maximum(self.peak, norm), self.peak)
+        self.force_sum += np.where(live, norm, 0.0)
+        self.work += np.where(live, np.einsum("ni,ni->n", force, dx), 0.0)
+        self.chi_sum += np.where(live, np.sign(dq) * cos, 0.0)
+        opened = live & (self.open_fraction() >= cfg.success_fraction)
+        self.success |= opened
+        running &= self.active & ~opened
+        return dx, dq
+
+    def policy_metrics(self) -> EpisodeMetrics:
+        """End phase 3: trials still running time out; the episode metrics of every trial."""
+        n, length = self.n, self.length
+        self.fail(np.flatnonzero(self.running), "timeout")
         steps = np.maximum(length, 1.0)
         nan = np.where(length > 0, 1.0, np.nan)
-        return EpisodeMetrics(success, np.where(length > 0, length, cfg.episode_steps).astype(np.int64),
-                              np.full(n, np.nan), chi_sum / steps * nan, peak * nan, force_sum / steps * nan,
-                              work * nan, self.open_fraction())
+        return EpisodeMetrics(self.success, np.where(length > 0, length, self.config.episode_steps).astype(np.int64),
+                              np.full(n, np.nan), self.chi_sum / steps * nan, self.peak * nan,
+                              self.force_sum / steps * nan, self.work * nan, self.open_fraction())
 
     def open_fraction(self) -> np.ndarray:
         return np.clip((self.backend.joint_positions() - self.lower) / (self.upper - self.lower), 0.0, 1.0)
