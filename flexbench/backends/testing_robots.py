@@ -120,7 +120,7 @@ def check_robot_attach_holds_the_link_and_detach_releases(suite: Suite) -> str |
             backend.step(osc.substep_callback())
         apart = float(np.linalg.norm(pose_in_frame(backend.link_poses(), v.ee_poses())[0, :3] - grip[0, :3]))
         assert apart > 0.03, f"after detach the TCP moved only {apart * 1000:.1f} mm from its weld point"
-        return (f"welded: drift {drift * 1000:.3f} mm, {turn:.3f} deg at {load:.1f} N, drawer opened "
+        return (f"welded: drift {drift * 1000:.1e} mm, {turn:.1e} deg at {load:.1f} N, drawer opened "
                 f"{opened[0] * 100:.1f} cm; detached: {apart * 100:.1f} cm apart")
     finally:
         backend.close()
