@@ -423,6 +423,7 @@ class TrialPictures:
         self.frames: list[np.ndarray] = []
         self.steps = 0
         self.failure = ""
+        self._backend: Backend | None = None  # the scene of the last control step
         self._renderer: Renderer | None = None
 
     def begin_batch(self) -> None:
@@ -430,20 +431,20 @@ class TrialPictures:
 
     def capture(self, run) -> None:
         """After control step `self.steps` of `run` (a flexbench.execution.executor.Execution)."""
-        step, self.steps = self.steps, self.steps + 1
+        step, self.steps, self._backend = self.steps, self.steps + 1, run.backend
         if self.every is not None and step % self.every == 0 or step == self.frame:
-            self.frames.append(self._picture(run.backend))
+            self.frames.append(self._picture())
         self.progress()
 
     def end_batch(self, obj, config, yaw, sim_version, failures: list[str], chi) -> None:
         """The trials ended (RobotRecorder's signature): keep trial 0's failure; picture the last state if asked."""
         self.failure = failures[0]
-        if self.every is None and self.frame is None:
-            self.frames.append(self._picture(self._renderer.backend))
+        if self.every is None and self.frame is None and self.steps:
+            self.frames.append(self._picture())
 
-    def _picture(self, backend: Backend) -> np.ndarray:
+    def _picture(self) -> np.ndarray:
         if self._renderer is None:
-            self._renderer = make_renderer(backend, 0, *self.size)
+            self._renderer = make_renderer(self._backend, 0, *self.size)
         return self._renderer.render()
 
     def close(self) -> None:

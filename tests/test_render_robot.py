@@ -107,8 +107,8 @@ def test_render_robot_writes_a_picture_of_one_trial(tmp_path) -> None:
 
     png = tmp_path / "panda.png"
     args = ["render", "--backend", "pybullet", "--object", str(CABINET.path), "--joint", CABINET.joint_type,
-            "--scale", str(CABINET.scale), "--robot", "panda", "--steps", "3", "--frame", "12", "--width", "96",
-            "--height", "72", "--out", str(png)]
+            "--scale", str(CABINET.scale), "--robot", "panda", "--steps", "3", "--width", "96", "--height", "72",
+            "--out", str(png)]  # the trial's last state
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     img = imageio.imread(png)
@@ -117,3 +117,21 @@ def test_render_robot_writes_a_picture_of_one_trial(tmp_path) -> None:
     assert result.exit_code == 2 and "--frame" in result.output, result.output
     result = CliRunner().invoke(app, [*args[:-2], "--robot", "nao", "--out", str(png)])
     assert result.exit_code == 2 and "nao" in result.output, result.output
+
+
+def test_a_mujoco_renderer_of_a_robot_scene_left_open_exits_cleanly() -> None:
+    """The robot scene imports robosuite, whose finalizers made before the renderer's would let EGL's display be
+    terminated before the renderer's context is freed (an EGLError at exit) without the renderer's atexit hook."""
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np\n"
+        "from flexbench.execution.executor import ExecConfig, build_robot_scene\n"
+        "from flexbench.objects.loader import load_object\n"
+        "from flexbench.render import make_renderer\n"
+        f"obj = load_object({str(CABINET.path)!r}, scale={CABINET.scale})\n"
+        "print(make_renderer(build_robot_scene(obj, ExecConfig(), np.zeros(1))).render().shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "(240, 320, 3)" and "Error" not in out.stderr, out.stderr

@@ -1,13 +1,16 @@
-"""MuJoCo offscreen rendering of one instance: a small MjModel of the coloured meshes (object parts, arm links) on mocap bodies, posed
-each frame from the backend's reads, drawn through EGL (or OSMesa with MUJOCO_GL=osmesa) without a display.
+"""MuJoCo offscreen rendering of one instance: a small MjModel of the coloured meshes (object parts, arm links) on
+mocap bodies, posed each frame from the backend's reads, drawn through EGL (or OSMesa with MUJOCO_GL=osmesa)
+without a display.
 
 The GL context is made here (not through `mujoco.Renderer`, whose choice is fixed by MUJOCO_GL when mujoco is
-first imported) and freed explicitly, in `close` or at exit while the modules still stand (a weakref finalizer):
-an EGL context left to the interpreter's teardown prints AttributeErrors.
+first imported) and freed explicitly, in `close` or at exit while the modules and the EGL display still stand (a
+weakref finalizer, also registered with atexit): an EGL context left to the interpreter's teardown prints
+AttributeErrors.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import weakref
 
@@ -74,6 +77,10 @@ class MujocoRenderer(Renderer):
         self._mjr = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self._release = weakref.finalize(self, _free, self._mjr, self._context)
+        # at exit, before the EGL display is terminated: atexit runs last-registered first, and the display's
+        # eglTerminate was registered with the first context, after weakref's own exit hook when some library
+        # (robosuite, in robot scenes) made a finalizer first
+        atexit.register(self._release)
         self._view = mujoco.MjvCamera()
         self._view.type, self._view.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, 0
         self._option = mujoco.MjvOption()
@@ -97,3 +104,4 @@ class MujocoRenderer(Renderer):
 
     def close(self) -> None:
         self._release()
+        atexit.unregister(self._release)
