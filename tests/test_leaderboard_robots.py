@@ -127,8 +127,9 @@ def test_force_space_outputs_are_unchanged_without_robot_rows(tmp_path):
 @pytest.mark.parametrize("name", ["robots_sweep.yaml", "robots_tiny.yaml"])
 def test_committed_robot_sweeps_load(name):
     cells, out = load_sweep(ROOT / "leaderboards" / name)
-    assert out is not None and all(c.robot != "none" and c.profile == "matched" for c in cells)
+    assert out is not None and all(c.robot != "none" for c in cells)
     if name == "robots_sweep.yaml":
+        assert {c.profile for c in cells} == {"matched", "randomized", "native"}
         assert {c.robot for c in cells} == {"panda", "ur5e", "kinova3"}
         assert {c.method for c in cells} == {"td3", *TABLE_II_BASELINES}
         assert {b for c in cells for b in c.eval_backends} == {c.train_backend for c in cells if c.trained} == {
