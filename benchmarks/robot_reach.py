@@ -6,9 +6,10 @@ a grasp proposal passes IK (an upper bound on success under the issue's placemen
 
 Per object one scene holds every yaw of a uniform grid over the joint type's range (the executor's placement,
 flexbench.execution.executor), as instances. For each yaw: does the handle point lie within the arm's reach at
-all (position-only IK), does any grasp proposal pass IK (pre-grasp and grasp, the executor's `first_reachable`),
-and does one of the first MAX_GRASP_RANKS (what the executor tries). No dynamics stepping. Printed per robot x
-category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
+all (position-only IK), does a proposal approaching straight along -normal pass IK (pre-grasp and grasp, the
+executor's `first_reachable`), does any proposal (tilted approaches included: what the executor tries), and does
+that grasp, held on the moving link, stay within IK (joint limits included) as the part opens to 0.8 (what
+success asks), each open fraction seeded by the last. No dynamics stepping. Printed per robot x category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -23,14 +24,19 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from flexbench.estimation import set_open_fraction
 from flexbench.execution import ExecConfig
-from flexbench.execution.executor import MAX_GRASP_RANKS, PRE_GRASP, YAW_RANGE, build_robot_scene
-from flexbench.execution.grasp import GRIPPER_STROKE, GraspError, IKConfig, first_reachable, propose_grasps, solve_ik
+from flexbench.execution.executor import PRE_GRASP, YAW_RANGE, build_robot_scene
+from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspError, IKConfig, first_reachable,
+                                      propose_grasps, solve_ik, world_pose)
 from flexbench.geometry import transform_points
 from flexbench.objects.mesh import ObjectError
 from flexbench.objects.model import ArticulatedObject
 from flexbench.objects.splits import SplitError, select_split_objects
 from flexbench.robots import ROBOTS, robot as robot_description
+
+
+PATH_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)  # open fractions on the way to success, each checked by IK
 
 
 def yaw_grid(joint: str, count: int) -> np.ndarray:
@@ -40,7 +46,8 @@ def yaw_grid(joint: str, count: int) -> np.ndarray:
 
 
 def reach(obj: ArticulatedObject, robot: str, backend: str, yaws: np.ndarray) -> dict[str, np.ndarray]:
-    """Per yaw: handle point within reach, any proposal passes IK, one of the executor's first ranks does."""
+    """Per yaw: handle point within reach, a proposal approaching along -normal passes IK, any proposal does, and
+    that grasp stays within IK to PATH_FRACTIONS[-1] open."""
     scene = build_robot_scene(obj, ExecConfig(robot=robot, backend=backend, trials=len(yaws)), yaws)
     try:
         view, desc = scene.robots, scene.robots.description
@@ -52,11 +59,23 @@ def reach(obj: ArticulatedObject, robot: str, backend: str, yaws: np.ndarray) ->
         point[:, 3] = 1.0
         _, point_ok = solve_ik(view, np.arange(n), point, home, IKConfig(orient=False))
         try:
-            candidates = propose_grasps(obj, GRIPPER_STROKE[desc.gripper.name])
+            name = desc.gripper.name
+            candidates = propose_grasps(obj, GRIPPER_STROKE[name], GRIPPER_TIP[name])
         except GraspError:
             candidates = []
-        chosen, _, _ = first_reachable(view, links, candidates, home, PRE_GRASP)
-        return {"point": point_ok, "any": chosen >= 0, "ranked": (chosen >= 0) & (chosen < MAX_GRASP_RANKS),
+        straight = [c for c in candidates if c.tilt == 0.0]
+        straight_ok = first_reachable(view, links, straight, home, PRE_GRASP)[0] >= 0
+        chosen, q_pre, goal = first_reachable(view, links, candidates, home, PRE_GRASP)
+        # the chosen grasp held on the moving link along the opening, each fraction seeded by the one before
+        path_ok, arms = chosen >= 0, np.flatnonzero(chosen >= 0)
+        q = solve_ik(view, arms, goal[arms], q_pre[arms])[0]
+        local = np.array([candidates[k].pose() if k >= 0 else np.eye(7)[3] for k in chosen])
+        for fraction in PATH_FRACTIONS:
+            set_open_fraction(scene, fraction)
+            target = world_pose(scene.link_poses(), local)
+            q, ok = solve_ik(view, arms, target[arms], q)
+            path_ok[arms[~ok]] = False
+        return {"point": point_ok, "straight": straight_ok, "any": chosen >= 0, "path": path_ok,
                 "proposals": np.full(n, len(candidates))}
     finally:
         scene.close()
@@ -81,10 +100,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     per_object = Table(title=f"reach per object ({args.yaws} yaws over the joint type's range, {args.backend})")
-    for col in ("robot", "object", "proposals", "point", "any grasp", f"first {MAX_GRASP_RANKS}", "grasp yaws (deg)"):
+    for col in ("robot", "object", "proposals", "point", "straight", "any grasp", "path to 0.8", "grasp yaws (deg)"):
         per_object.add_column(col, justify="left" if col in ("robot", "object", "grasp yaws (deg)") else "right")
     summary = Table(title="reachable fraction of yaws per robot x category (upper bound on success)")
-    for col in ("robot", "category", "yaws", "point in reach", "any grasp passes IK", f"first {MAX_GRASP_RANKS} ranks"):
+    for col in ("robot", "category", "yaws", "point in reach", "straight approach passes IK", "any grasp passes IK",
+                "grasp held to 0.8 open"):
         summary.add_column(col, justify="left" if col in ("robot", "category") else "right")
     start = time.perf_counter()
     for name in robots:
@@ -92,16 +112,16 @@ def main(argv: list[str] | None = None) -> int:
         for entry, obj in chosen:
             yaws = yaw_grid(obj.joint_type, args.yaws)
             r = reach(obj, name, args.backend, yaws)
-            for key in ("point", "any", "ranked"):
+            for key in ("point", "straight", "any", "path"):
                 totals[entry.category][key].append(r[key])
             reached = np.degrees(yaws[r["any"]])
             span = f"{reached.min():.0f}..{reached.max():.0f}" if len(reached) else "-"
             per_object.add_row(name, entry.id, str(r["proposals"][0]), f"{r['point'].mean():.2f}",
-                               f"{r['any'].mean():.2f}", f"{r['ranked'].mean():.2f}", span)
+                               f"{r['straight'].mean():.2f}", f"{r['any'].mean():.2f}", f"{r['path'].mean():.2f}", span)
         for category, t in totals.items():
-            point, any_, ranked = (np.concatenate(t[k]) for k in ("point", "any", "ranked"))
-            summary.add_row(name, category, str(len(point)), f"{point.mean():.2f}", f"{any_.mean():.2f}",
-                            f"{ranked.mean():.2f}")
+            point, straight, any_, path = (np.concatenate(t[k]) for k in ("point", "straight", "any", "path"))
+            summary.add_row(name, category, str(len(point)), f"{point.mean():.2f}", f"{straight.mean():.2f}",
+                            f"{any_.mean():.2f}", f"{path.mean():.2f}")
     console.print(per_object)
     console.print(summary)
     console.print(f"{len(robots)} robot(s) x {len(chosen)} object(s) x {args.yaws} yaws in "

@@ -14,7 +14,8 @@ from flexbench.evaluation.results import FAILURE_REASONS, read_results
 from flexbench.execution import ExecConfig, execute_object, propose_grasps
 from flexbench.execution.evaluate import evaluate_with_robot, failure_counts
 from flexbench.execution.executor import HANDLE_HEIGHT, Execution, build_robot_scene, placement
-from flexbench.execution.grasp import GRIPPER_STROKE, rotation_vector, solve_ik, world_pose
+from flexbench.execution.grasp import (FACE_CLEARANCE, GRIPPER_STROKE, GRIPPER_TIP, IKConfig, _handle_triangles,
+                                      rotation_vector, solve_ik, world_pose)
 from flexbench.geometry import quat_to_matrix
 from flexbench.learn.policy import AnalyticPolicy
 from flexbench.objects.loader import load_object
@@ -44,12 +45,20 @@ def test_grasp_proposals_are_antipodal_pairs_across_the_approach(cabinet, microw
         assert grasps, obj.anno_id
         normal = obj.handle_normal / np.linalg.norm(obj.handle_normal)
         for g in grasps:
-            assert np.allclose(g.approach, -normal) and abs(g.closing @ g.approach) < 1e-9
+            assert abs(np.degrees(np.arccos(np.clip(-g.approach @ normal, -1, 1))) - g.tilt) < 1e-6
+            assert abs(g.closing @ g.approach) < 1e-9 and g.tilt <= 60.0
             assert 0.004 <= g.width <= GRIPPER_STROKE["PandaGripper"] - 0.02 and 0.7 <= g.quality <= 1.0
-        quality = [round(g.quality, 2) for g in grasps]
-        assert quality == sorted(quality, reverse=True)
+        assert grasps[0].tilt == 0.0 and {g.tilt for g in grasps} == {0.0, 30.0, 60.0}
+        ranks = [(g.tilt, -round(g.quality, 2)) for g in grasps]  # straight approaches first, best quality first
+        assert ranks == sorted(ranks)
         R = quat_to_matrix(grasps[0].pose()[3:])
         assert np.allclose(R[:, 2], grasps[0].approach) and np.allclose(R[:, 0], grasps[0].closing)
+    # the Robotiq's fingertips reach 18 mm past its TCP: a straight grasp keeps them off the face behind the knob
+    tip = GRIPPER_TIP["Robotiq85Gripper"]
+    face = max(p @ -cabinet.handle_normal for p in _handle_triangles(cabinet)[0])
+    for g in propose_grasps(cabinet, GRIPPER_STROKE["Robotiq85Gripper"], tip):
+        if g.tilt == 0.0:
+            assert face - g.position @ g.approach >= tip + FACE_CLEARANCE - 1e-9
 
 
 def test_placement_turns_the_handle_towards_the_arm(cabinet, microwave):
@@ -82,6 +91,10 @@ def test_ik_through_the_view_reaches_a_pose_the_arm_can_take(cabinet):
         assert ok.tolist() == [True]
         assert np.linalg.norm(view.ee_poses()[0, :3] - target[0, :3]) < 0.005
         assert np.allclose(world_pose(np.array([[0, 0, 0, 1.0, 0, 0, 0]]), target)[0], target[0])
+        turned = target.copy()
+        turned[0, 3:] = [0.0, 1.0, 0.0, 0.0]  # the hand upside down there: position-only IK ignores it
+        assert solve_ik(view, np.array([0]), turned, np.array([desc.home]), IKConfig(orient=False))[1].tolist() == [True]
+        assert np.linalg.norm(view.ee_poses()[0, :3] - target[0, :3]) < 0.005
     finally:
         backend.close()
 

@@ -46,7 +46,8 @@ from flexbench.control import OSC
 from flexbench.estimation import EstimationError, FitConfig, estimate_joint, set_open_fraction, world_directions
 from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
-from flexbench.execution.grasp import GRIPPER_STROKE, GraspCandidate, GraspError, first_reachable, propose_grasps
+from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspCandidate, GraspError, first_reachable,
+                                      propose_grasps)
 from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
 from flexbench.geometry import cross, quat_rotate, transform_points
@@ -65,6 +66,9 @@ YAW_RANGE = {"revolute": (-math.pi / 2, 0.0), "prismatic": (-3 * math.pi / 4, ma
 HANDLE_HEIGHT = 0.3  # m of the handle above the arm's base
 CELL_SPACING = 4.0  # m between the trials' cells along y (nothing of one cell reaches the next)
 PRE_GRASP = 0.10  # m back from the grasp pose along the approach
+# fraction of the approach steps the straight line to the grasp pose takes; the rest hold the target there: the OSC
+# lags ~2 cm behind a target moving at 10 cm/s, and the Robotiq closing at that lag took a knob by its edge (MuJoCo)
+APPROACH_TRAVEL = 0.6
 FORCE_TO_OFFSET = 0.005  # m of OSC target offset per N of policy force
 # m of OSC target offset from the TCP per probe direction, re-set every step, so the joint shapes the path: the
 # TCP then moves at about kp x offset / kd (6 cm over 40 steps at 5 mm). A target moved along a straight line
@@ -80,7 +84,6 @@ MAX_HINGE_RADIUS = 1.0
 # probe's millimetre sideways presses made the BIC prefer such a pinned circle on noise-free paths (MuJoCo).
 RADIUS_AT_BOUND = 0.99
 IDLE_STATE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # what a finished trial shows the policy: valid for either joint type
-MAX_GRASP_RANKS = 6  # proposals tried per trial (best first) before giving up
 # Failure reasons are "column: detail"; the results schema counts the part before ":" (grasp_lost, wrong_joint_type,
 # sim_error, timeout), so a trial with no reachable grasp is counted under grasp_lost with its detail kept here.
 NO_REACHABLE_GRASP = "grasp_lost"
@@ -217,10 +220,11 @@ class Execution:
         """Find a reachable grasp per trial, set the pre-grasp configuration, approach and close (or weld)."""
         view, desc, cfg = self.view, self.view.description, self.config
         try:
-            candidates: list[GraspCandidate] = propose_grasps(self.backend.objects[0], GRIPPER_STROKE[desc.gripper.name])
+            name = desc.gripper.name
+            candidates: list[GraspCandidate] = propose_grasps(self.backend.objects[0], GRIPPER_STROKE[name],
+                                                              GRIPPER_TIP[name])
         except GraspError:
             candidates = []
-        candidates = candidates[:MAX_GRASP_RANKS]
         home = np.tile(desc.home, (self.n, 1))
         chosen, q_pre, goal = first_reachable(view, self.backend.link_poses().copy(), candidates, home, PRE_GRASP)
         found = chosen >= 0
@@ -233,7 +237,7 @@ class Execution:
         self.fail(np.flatnonzero(~found), f"{NO_REACHABLE_GRASP}: no grasp proposal passed IK")
         start = view.ee_poses().copy()
         for k in range(1, cfg.approach_steps + 1):
-            s = k / cfg.approach_steps
+            s = min(1.0, k / (APPROACH_TRAVEL * cfg.approach_steps))
             self.osc.set_targets(*self.hold_inactive(start[:, :3] + s * (goal[:, :3] - start[:, :3]), goal[:, 3:]))
             self.step()
         if cfg.grasp == "attach":

@@ -15,6 +15,7 @@ and Jacobian after a joint-state write), for the pre-grasp and the grasp pose, w
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,9 +30,16 @@ GRASP_ANGLES = 12  # closing directions tried about the approach axis
 FRICTION_CONE_COS = 0.7  # |n . c| of a jaw contact face: inside a cone of 45 deg (friction >= 1) about the closing line
 MIN_WIDTH = 0.004  # m: a narrower handle is a fin the pads cannot hold
 CLEARANCE = 0.01  # m of the gripper's stroke kept free on each side when it opens over the handle
-CENTRE_OFFSETS = (0.0, -0.25, 0.25)  # centres along the handle, as fractions of its length across the closing line
+CENTRE_OFFSETS = (0.0, -0.25, 0.25)
+# deg the approach turns from -normal (both ways, about the vertical and the handle's length axis) for handles
+# turned away from the arm
+APPROACH_TILTS_DEG = (30.0, 60.0)  # centres along the handle, as fractions of its length across the closing line
 # Gripper strokes (m between the open pads), measured on robosuite's models: Panda 2 x 0.04, Robotiq 2F-85 0.085.
 GRIPPER_STROKE = {"PandaGripper": 0.08, "Robotiq85Gripper": 0.085}
+# How far the closing fingers reach past the TCP along the approach (m; the furthest gripper collision geometry at
+# closures 0.5-0.9, MuJoCo kinematics of robosuite's models): the Robotiq 2F-85's pads sweep forward as it closes
+GRIPPER_TIP = {"PandaGripper": 0.0092, "Robotiq85Gripper": 0.0182}
+FACE_CLEARANCE = 0.003  # m kept between the fingertips and the face the handle stands on
 
 
 class GraspError(ValueError):
@@ -49,6 +57,7 @@ class GraspCandidate:
     width: float
     quality: float
     offset: float
+    tilt: float = 0.0  # deg of the approach from -handle_normal
 
     def pose(self) -> np.ndarray:
         """TCP pose (7,) in the target link frame: z along the approach, x along the closing line."""
@@ -80,16 +89,49 @@ def _handle_triangles(obj: ArticulatedObject) -> tuple[np.ndarray, np.ndarray, n
     return np.concatenate(verts), np.concatenate(centroids), np.concatenate(normals)
 
 
-def propose_grasps(obj: ArticulatedObject, stroke: float) -> list[GraspCandidate]:
-    """Antipodal parallel-jaw grasps on the handle of `obj` for a gripper opening `stroke` m, best first."""
-    verts, centroids, normals = _handle_triangles(obj)
+def _approaches(obj: ArticulatedObject, verts: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """Approach directions (link frame) with their tilt (deg) from -normal: -normal, then turned by each of
+    APPROACH_TILTS_DEG both ways about the vertical and about the handle's length axis (both across the normal)."""
     approach = -np.asarray(obj.handle_normal, dtype=np.float64)
     approach /= np.linalg.norm(approach)
+    vertical = obj.link_transform(obj.target_link)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    flat = verts - verts.mean(axis=0)
+    flat -= np.outer(flat @ approach, approach)
+    length_axis = np.linalg.svd(flat, full_matrices=False)[2][0]  # the handle's longest extent across the normal
+    axes = []
+    for k in (vertical, length_axis):
+        k = k - (k @ approach) * approach
+        if np.linalg.norm(k) > 1e-6 and all(abs(k @ a) < 0.99 * np.linalg.norm(k) for a in axes):
+            axes.append(k / np.linalg.norm(k))
+    out = [(approach, 0.0)]
+    for tilt in APPROACH_TILTS_DEG:
+        for k in axes:
+            for sign in (1.0, -1.0):
+                t = math.radians(sign * tilt)
+                out.append((math.cos(t) * approach + math.sin(t) * np.cross(k, approach), tilt))
+    return out
+
+
+def propose_grasps(obj: ArticulatedObject, stroke: float, tip: float = 0.0) -> list[GraspCandidate]:
+    """Antipodal parallel-jaw grasps on the handle of `obj` for a gripper opening `stroke` m whose fingers reach
+    `tip` m past the TCP, the least tilted approach first, then best quality, then closest to the handle's middle."""
+    verts, centroids, normals = _handle_triangles(obj)
+    out = []
+    for approach, tilt in _approaches(obj, verts):
+        out.extend(_grasps_along(verts, centroids, normals, approach, tilt, stroke, tip))
+    out.sort(key=lambda g: (g.tilt, -round(g.quality, 2), g.offset))
+    return out
+
+
+def _grasps_along(verts: np.ndarray, centroids: np.ndarray, normals: np.ndarray, approach: np.ndarray, tilt: float,
+                  stroke: float, tip: float) -> list[GraspCandidate]:
+    """The antipodal grasps of one approach direction (unit, link frame) over GRASP_ANGLES closing lines; the TCP
+    at the handle's mid-depth, or further out where the fingertips would otherwise touch the face behind it."""
     u = np.cross(approach, np.eye(3)[np.argmin(np.abs(approach))])
     u /= np.linalg.norm(u)
     v = np.cross(approach, u)
     depth = verts @ approach
-    mid_depth = 0.5 * (depth.min() + depth.max())
+    mid_depth = min(0.5 * (depth.min() + depth.max()), depth.max() - tip - FACE_CLEARANCE)
     centre = verts.mean(axis=0)
     centre -= (centre @ approach - mid_depth) * approach
     band = max(0.002, 0.05 * float(np.ptp(verts @ u) + np.ptp(verts @ v)))  # faces this close to an extreme count
@@ -115,8 +157,7 @@ def propose_grasps(obj: ArticulatedObject, stroke: float) -> list[GraspCandidate
         length = float(np.ptp(verts @ along))
         for fraction in CENTRE_OFFSETS:
             position = centre + (middle - centre @ c) * c + fraction * length * along
-            out.append(GraspCandidate(position, approach, c, width, quality, abs(fraction) * length))
-    out.sort(key=lambda g: (-round(g.quality, 2), g.offset))
+            out.append(GraspCandidate(position, approach, c, width, quality, abs(fraction) * length, tilt))
     return out
 
 

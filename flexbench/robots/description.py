@@ -164,8 +164,11 @@ class _GripperDrive:
 
 
 # Panda: robosuite's position actuators (kp 1000 N/m, +-20 N); damping near critical for the 0.11 kg finger.
-# Robotiq 2F-85: robosuite's two position actuators (kp 20 N m/rad, 0..0.8 rad); its four-bar linkage keeps the
-# inner knuckle at +q and the inner finger at -q of the outer knuckle (pads stay parallel).
+# Robotiq 2F-85: robosuite's two position actuators (0..0.8 rad) at kp 5 N m/rad instead of robosuite's 20: at 20
+# the squeeze pushed a held knob or bar out between the pads under the probe's few-newton pull (MuJoCo: cabinet_s2_000
+# lost in the first probe direction at 20 and at 100, held through all four at 5; microwave_s2_000 and
+# dishwasher_s2_000 likewise); its four-bar linkage keeps the inner knuckle at +q and the inner finger at -q of the
+# outer knuckle (pads stay parallel).
 _GRIPPER_DRIVES = {
     "PandaGripper": _GripperDrive(
         ("finger_joint1", "finger_joint2"), (0.04, -0.04), (0.0, 0.0), (), kp=1000.0, kd=20.0, force_limit=20.0
@@ -180,7 +183,7 @@ _GRIPPER_DRIVES = {
             ("right_inner_knuckle_joint", "right_outer_knuckle_joint", 1.0),
             ("right_inner_finger_joint", "right_outer_knuckle_joint", -1.0),
         ),
-        kp=20.0,
+        kp=5.0,
         kd=0.05,
         force_limit=10.0,
     ),
