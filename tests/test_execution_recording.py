@@ -131,3 +131,10 @@ def test_a_missing_urdf_is_exported_into_the_cache(tmp_path, monkeypatch):
     assert path.is_relative_to(tmp_path / "flexbench" / "robots")
     urdf, _ = parse_urdf(path.read_text(), path)
     assert {"joint1", "joint7", "finger_joint1"} <= {j.name for j in urdf.joints}
+
+
+@pytest.mark.parametrize("robot", ["ur5e", "kinova3"])
+def test_recorder_reads_every_robots_urdf(tmp_path, robot):
+    """A UR5e's +-2 pi joints (a 4 pi range, past an object's 2 pi limit) and Kinova's continuous joints load."""
+    with RobotRecorder(tmp_path / "r.mcap", robot, {"command": "test"}) as recorder:
+        assert len(recorder.urdf.joints) >= 6

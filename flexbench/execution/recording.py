@@ -32,6 +32,7 @@ from flexbench.backends.base import SimConfig
 from flexbench.cache import user_cache_dir
 from flexbench.geometry import matrix_to_quat
 from flexbench.objects.model import joint_motion
+from flexbench.objects.limits import MAX_ANGLE_RAD
 from flexbench.objects.urdf import UrdfObject, parse_urdf
 from flexbench.robots import robot as robot_description
 from flexbench.records import STEP_RECORD_FIELDS, EpisodeMeta, StepRecord
@@ -120,7 +121,8 @@ class RobotRecorder:
     def __init__(self, path: str | Path, robot: str, run_meta: dict) -> None:
         self.urdf_path = cached_robot_urdf(robot)
         text = self.urdf_path.read_text()
-        self.urdf: UrdfObject = parse_urdf(text, self.urdf_path)[0]
+        # a robot's hinges may span -2 pi .. 2 pi (UR5e), past an articulated object's 2 pi range limit
+        self.urdf: UrdfObject = parse_urdf(text, self.urdf_path, revolute_range_limit=2 * MAX_ANGLE_RAD)[0]
         desc = robot_description(robot)
         self.joint_names = (*desc.arm_joint_names, *desc.gripper.joint_names)  # arm_q then gripper_q
         attachments = {f"robots/{robot}/robot.urdf": text.encode()}

@@ -87,8 +87,9 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 class _Reader:
     """Parses one URDF file; every error names the file, the line and the attribute."""
 
-    def __init__(self, text: str, shown: Path):
+    def __init__(self, text: str, shown: Path, revolute_range_limit: float = MAX_REVOLUTE_RANGE_RAD):
         self.shown = shown
+        self.revolute_range_limit = revolute_range_limit
         self.lines: dict[int, int] = {}
         self.root = self._parse(text)
 
@@ -208,8 +209,9 @@ class _Reader:
             lower, upper = (lower, upper) if limited else (0.0, 0.0)
         if lower > upper:
             raise self.fail(limit, f"joint '{name}' has lower {lower} > upper {upper}")
-        if kind != "prismatic" and upper - lower > MAX_REVOLUTE_RANGE_RAD:
-            raise self.fail(limit, f"joint '{name}' has a range of {upper - lower:.4g} rad, over the 2 pi limit")
+        if kind != "prismatic" and upper - lower > self.revolute_range_limit:
+            bound_text = "2 pi" if self.revolute_range_limit == MAX_REVOLUTE_RANGE_RAD else f"{self.revolute_range_limit:.4g} rad"
+            raise self.fail(limit, f"joint '{name}' has a range of {upper - lower:.4g} rad, over the {bound_text} limit")
         return UrdfJoint(
             name=name,
             type=kind,
@@ -224,11 +226,13 @@ class _Reader:
         )
 
 
-def parse_urdf(text: str, shown: Path) -> tuple[UrdfObject, list[str]]:
+def parse_urdf(text: str, shown: Path, revolute_range_limit: float = MAX_REVOLUTE_RANGE_RAD
+               ) -> tuple[UrdfObject, list[str]]:
     """Parse and check URDF text (from file `shown`): counts within the limits, unique names, every joint's links
     exist, one parent per link, one root, no cycle; linear in links and joints. Returns the tree and warnings
-    (skipped non-mesh geometry)."""
-    reader = _Reader(text, shown)
+    (skipped non-mesh geometry). `revolute_range_limit` bounds upper - lower of a hinge (an object's: 2 pi; a robot's
+    joints may turn +-2 pi)."""
+    reader = _Reader(text, shown, revolute_range_limit)
     root = reader.root
     if root.tag != "robot":
         raise reader.fail(root, f"root element is <{root.tag}>; expected <robot>")
