@@ -184,3 +184,22 @@ def test_attach_rows_read_attach_and_a_bad_grasp_mode_is_refused_in_one_line(cab
                                       "--split", "train", "--trials", "1", "--seeds", "1"])
     assert result.exit_code == 2, result.output
     assert "expected one of grasp, attach, got 'weld'" in result.output and "Traceback" not in result.output
+
+
+def test_a_broken_weld_is_a_lost_grasp(cabinet):
+    """In attach mode the drift test still runs: both hands pulled 10 cm back towards their arms, the trial whose
+    weld is gone (detached here) is `grasp_lost`; the welded one, which pulls its drawer along, is not."""
+    config = ExecConfig(grasp="attach", trials=2)
+    scene = build_robot_scene(cabinet, config, np.array([-0.3, -0.1]))
+    try:
+        run = Execution(scene, AnalyticPolicy(), config)
+        run.grasp()
+        scene.robots.detach([1])
+        ee = scene.robots.ee_poses()
+        run.osc.set_targets(ee[:, :3] - [0.10, 0.0, 0.0], ee[:, 3:].copy())
+        for _ in range(20):
+            run.step()
+        run.check_grasp()
+        assert run.failure == ["", "grasp_lost: the handle slipped out of the gripper"], run.failure
+    finally:
+        scene.close()
