@@ -73,8 +73,10 @@ FORCE_TO_OFFSET = 0.005  # m of OSC target offset per N of policy force
 # m of OSC target offset from the TCP per probe direction, re-set every step, so the joint shapes the path: the
 # TCP then moves at about kp x offset / kd (6 cm over 40 steps at 5 mm). A target moved along a straight line
 # instead made the controller, not the joint, draw the path; offsets of 3 cm opened the 5 N s/m drawers 80 % within
-# 40 steps and slid the pads along a bar (measured on MuJoCo). The sideways presses only load the joint.
-PROBE_OFFSET = {"forward": 0.005, "backward": 0.005, "left": 0.002, "right": 0.002}
+# 40 steps and slid the pads along a bar (measured on MuJoCo). The sideways presses only load the joint: at 2 mm the
+# arm's compliance let them bend a Panda's 5 cm drawer path by ~1 mm, which the fit called a hinge of 0.64-0.69 m
+# (cabinet_s2_002, 2 of 3 yaws, MuJoCo); at 0.5 mm all three were slides and the doors stayed hinges.
+PROBE_OFFSET = {"forward": 0.005, "backward": 0.005, "left": 0.0005, "right": 0.0005}
 CLOSED_MARGIN = 0.95  # a gripper past this fraction of its stroke closed on nothing
 GRASP_LOST_DISTANCE = 0.05  # m between the TCP and its grasp point on the link
 # rho, the largest hinge radius the fit may call (m): PartNet doors and lids are well under it, and the arm's
