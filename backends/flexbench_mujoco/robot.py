@@ -110,6 +110,14 @@ class MujocoRobotView(RobotView):
         self._grip_qadr = np.array([[int(j.qposadr[0]) for j in row] for row in grip])
         self._grip_dadr = np.array([[int(j.dofadr[0]) for j in row] for row in grip])
         self._driven_dadr = self._grip_dadr[:, self._driven]
+        # Arm and gripper joints side by side in one buffer per quantity (the reads are views of it), so that each
+        # substep gathers positions and velocities with one take each.
+        self._joint_qadr = np.concatenate([self._arm_qadr, self._grip_qadr], axis=1)
+        self._joint_dadr = np.concatenate([self._arm_dadr, self._grip_dadr], axis=1)
+        dof = desc.dof
+        self._joint_q, self._joint_qd = np.zeros(self._joint_qadr.shape), np.zeros(self._joint_dadr.shape)
+        self._q, self._gq = self._joint_q[:, :dof], self._joint_q[:, dof:]
+        self._qd, self._gqd = self._joint_qd[:, :dof], self._joint_qd[:, dof:]
         self._ee_body = np.array([model.body(p + mjcf_name(desc, desc.ee_link)).id for p in prefixes])
         self._mass_adr = sparse_mass_addresses(model, self._arm_dadr)
         arm_joint_ids = np.array([[j.id for j in row] for row in arm])
@@ -153,10 +161,8 @@ class MujocoRobotView(RobotView):
     def _sync(self) -> None:
         # mode="clip": the indices are valid by construction (no bounds check, no buffered copy into a contiguous out)
         qpos, qvel, axis = self._qpos, self._qvel, self._xaxis
-        qpos.take(self._arm_qadr, out=self._q, mode="clip")
-        qvel.take(self._arm_dadr, out=self._qd, mode="clip")
-        qpos.take(self._grip_qadr, out=self._gq, mode="clip")
-        qvel.take(self._grip_dadr, out=self._gqd, mode="clip")
+        qpos.take(self._joint_qadr, out=self._joint_q, mode="clip")
+        qvel.take(self._joint_dadr, out=self._joint_qd, mode="clip")
         self._xpos.take(self._ee_position_at, out=self._ee_pose[:, :3], mode="clip")
         self._xquat.take(self._ee_quat_at, out=self._ee_pose[:, 3:], mode="clip")
         axis.take(self._axis_pairs_at, out=self._axis_pairs, mode="clip")

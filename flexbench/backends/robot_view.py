@@ -76,6 +76,7 @@ class RobotView(ABC):
         self._gripper_target = np.tile(self._open, (n, 1))  # open + closure x (closed - open), set by set_gripper
         self._gripper_damping = np.zeros((n, len(self._driven)))
         self._force_limit = np.full((n, 1), gripper.force_limit)
+        self._force_floor = -self._force_limit
         self._gripper_tau = np.zeros((n, len(self._driven)))
         self._welded = np.zeros(n, dtype=bool)  # arms welded to their object's target link (attach)
         self.weldable = False  # set by a backend whose scene has a target link per arm
@@ -161,6 +162,7 @@ class RobotView(ABC):
             if not (np.isfinite(limit).all() and (limit >= 0).all()):
                 raise BackendError(f"gripper force limits must be finite and >= 0, got {limit}")
             self._force_limit[:, 0] = limit
+            np.negative(self._force_limit, out=self._force_floor)
 
     def set_joint_state(self, arms: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None,
                         gripper_q: np.ndarray | None = None) -> None:
@@ -227,7 +229,7 @@ class RobotView(ABC):
         damping *= gripper.kd
         drive -= damping
         np.minimum(drive, self._force_limit, out=drive)
-        np.maximum(drive, -self._force_limit, out=drive)
+        np.maximum(drive, self._force_floor, out=drive)
         self._actuate(self._tau, self._gripper_tau)
 
     @abstractmethod
