@@ -1,14 +1,17 @@
 """Cost of MCAP recording: force-space env steps/s with and without a McapRecorder, per backend.
 
     .venv/bin/python benchmarks/recording.py [--backends mujoco,sapien,pybullet] [--num-envs 24] [--rounds 15]
-                                             [--viewer-every 4]
+                                             [--block 4] [--viewer-every 4]
 
 Per backend: the env (N slots, one prismatic test object each, random forces, 200-step episodes that all end
 together) runs segments of one episode per slot without a recorder, with a recorder that ignores every call (the
 env's own share of recording: building the rows it passes) and with one McapRecorder (its default writer
 process), cycling the three for `--rounds` rounds, so that all three see the same load from the rest of the
 machine; the overhead is the median of the per-round ratios (a shared machine's speed drifts by tens of percent
-within a minute). Prints slot-steps/s, the recording overhead in wall time (target <= 10 % of step time) and the
+within a minute). Each round runs `--block` consecutive segments of each kind, as a long recording does (the
+writer encodes one batch while the env steps the next); a recorded block's time runs until the writer has
+written every episode of it (`sync`), so none of its work spills into the next block (a plain segment that
+followed a recorded one paid for the writer's last batch: that made MuJoCo's overhead read low). Prints slot-steps/s, the recording overhead in wall time (target <= 10 % of step time) and the
 env's share of it, the CPU time of the recording process (plain and recorded segments) and of its writer process
 per 1000 slot-steps, the recorder's own wall cost per slot-step (the same rows replayed into a recorder with no
 env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps, and the time and ratio of zstd at
@@ -64,24 +67,34 @@ class RowCapture(NullRecorder):
         self.rows.append(StepRecord(**{name: np.array(value) for name, value in vars(rows).items()}))
 
 
-def interleaved(env: ForceSpaceEnv, rounds: int, seed: int, recorder: McapRecorder) -> tuple[dict, dict, list]:
+def interleaved(env: ForceSpaceEnv, rounds: int, block: int, seed: int, recorder: McapRecorder
+                ) -> tuple[dict, dict, list]:
     """Wall seconds per segment, each segment one whole episode in every slot (all slots end together), cycling
-    plain -> NullRecorder -> McapRecorder `rounds` times so that the three see the same machine load; the file's
-    close (remaining viewer batch, summary, the writer process's exit) is shared out over the recorded segments.
+    blocks of `block` plain -> NullRecorder -> McapRecorder segments `rounds` times so that the three see the same
+    machine load; a recorded block lasts until the writer has written its episodes, and the file's close
+    (remaining viewer batch, summary, the writer process's exit) is shared out over the recorded segments.
     Also the CPU seconds of this process per kind and of the writer process (`writer`, all rounds), and the rows
     of one extra, untimed segment, for `replay`."""
     policy = RandomPolicy(env.config.max_force, rng=np.random.default_rng(seed))
     everyone = np.ones(env.num_envs, dtype=bool)
 
-    def segment(sink, kind: str) -> float:
-        env.recorder = sink
-        start, cpu_start = time.perf_counter(), time.process_time()
+    def episode() -> None:
         env.reset_slots(everyone)
         while True:
             _, _, terminated, truncated = env.step(policy.act(env.world_state))
             if (terminated | truncated).all():
-                cpu[kind] += time.process_time() - cpu_start
-                return time.perf_counter() - start
+                return
+
+    def segment(sink, kind: str, count: int = 1) -> float:
+        """Seconds per segment of `count` consecutive segments into `sink`."""
+        env.recorder = sink
+        start, cpu_start = time.perf_counter(), time.process_time()
+        for _ in range(count):
+            episode()
+        if sink is recorder:
+            recorder.sync()
+        cpu[kind] += time.process_time() - cpu_start
+        return (time.perf_counter() - start) / count
 
     env.recorder = None
     env.reset(seed=seed)
@@ -93,11 +106,11 @@ def interleaved(env: ForceSpaceEnv, rounds: int, seed: int, recorder: McapRecord
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
     for _ in range(rounds):
         for kind, sink in sinks.items():
-            times[kind].append(segment(sink, kind))
+            times[kind].append(segment(sink, kind, block))
     env.recorder = None
     start, cpu_start = time.perf_counter(), time.process_time()
     recorder.close()  # reaps the writer process: its CPU time shows in RUSAGE_CHILDREN
-    share = (time.perf_counter() - start) / rounds
+    share = (time.perf_counter() - start) / (rounds * block)
     cpu["mcap"] += time.process_time() - cpu_start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu["writer"] = after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime
@@ -153,6 +166,7 @@ def main() -> int:
     parser.add_argument("--backends", default="mujoco,sapien,pybullet")
     parser.add_argument("--num-envs", type=int, default=24)
     parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--block", type=int, default=4, help="consecutive segments of each kind per round")
     parser.add_argument("--viewer-every", type=int, default=VIEWER_EVERY)
     args = parser.parse_args()
     console = Console(width=150)
@@ -166,7 +180,7 @@ def main() -> int:
     table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "of which env calls",
                   "CPU s/1000 steps plain", "recording", "writer process", "recorder us/step (200-step ep.)",
                   "(10-step ep.)", "MB / 1000 steps",
-                  title=f"recording cost (viewer_every={args.viewer_every}; medians of {args.rounds} interleaved "
+                  title=f"recording cost (viewer_every={args.viewer_every}; medians of {args.rounds} interleaved blocks of {args.block} "
                         f"200-step episodes)")
     worst = 0.0
     levels = []
@@ -177,7 +191,7 @@ def main() -> int:
             env = ForceSpaceEnv(objects, config, name, slot_objects=slots, seed=0)
             path = Path(tmp) / f"{name}.mcap"
             try:
-                times, cpu, rows = interleaved(env, args.rounds, 0,
+                times, cpu, rows = interleaved(env, args.rounds, args.block, 0,
                                                McapRecorder(path, {}, viewer_every=args.viewer_every))
             finally:
                 env.close()
@@ -190,14 +204,14 @@ def main() -> int:
                 levels = compression(Path(tmp) / "levels.mcap", (1, COMPRESSION_LEVEL), slot_steps)
             overhead = float(np.median(recorded / plain)) - 1.0
             worst = max(worst, overhead)
-            per_1000 = 1000 / (args.rounds * slot_steps)
+            per_1000 = 1000 / (args.rounds * args.block * slot_steps)
             table.add_row(name, str(args.num_envs), f"{slot_steps / np.median(plain):,.0f}",
                           f"{slot_steps / np.median(recorded):,.0f}", f"{overhead:+.1%}",
                           f"{float(np.median(null / plain)) - 1.0:+.1%}", f"{cpu['plain'] * per_1000:.3f}",
                           f"{cpu['mcap'] * per_1000:.3f}", f"{cpu['writer'] * per_1000:.3f}",
                           f"{alone[200] * 1e6:.2f}",
                           f"{alone[10] * 1e6:.2f}",
-                          f"{path.stat().st_size / 2**20 / (args.rounds * slot_steps) * 1000:.3f}")
+                          f"{path.stat().st_size / 2**20 / (args.rounds * args.block * slot_steps) * 1000:.3f}")
     console.print(table)
     for level, seconds, ratio in levels:
         console.print(f"zstd level {level:>2}: {seconds * 1e6:.2f} us per step to compress, {ratio:.3f} of the bytes")
