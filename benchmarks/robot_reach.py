@@ -8,8 +8,9 @@ Per object one scene holds every yaw of a uniform grid over the joint type's ran
 flexbench.execution.executor), as instances. For each yaw: does the handle point lie within the arm's reach at
 all (position-only IK), does a proposal approaching straight along -normal pass IK (pre-grasp and grasp, the
 executor's `first_reachable`), does any proposal (tilted approaches included: what the executor tries), and does
-that grasp, held on the moving link, stay within IK (joint limits included) as the part opens to 0.8 (what
-success asks), each open fraction seeded by the last. No dynamics stepping. Printed per robot x category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
+that grasp, held rigidly on the moving link, stay within IK (joint limits included) as the part opens to 0.8 (what
+success asks), each open fraction seeded by the last (indicative, not a strict bound: the OSC tracks looser than
+IK's 5 mm / 3 deg). No dynamics stepping and no collision checks. Printed per robot x category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
 """
 
 from __future__ import annotations
