@@ -421,3 +421,21 @@ def test_robot_step_reuses_the_last_mj_step1_only_while_nothing_changed(monkeypa
         np.testing.assert_array_equal(first[b], first[reference])
         np.testing.assert_array_equal(b.data.qpos, reference.data.qpos)
         np.testing.assert_array_equal(b.robots.bias_forces(), reference.robots.bias_forces())
+
+
+def test_mujoco_warnings_go_to_the_logger_not_a_log_file(tmp_path, monkeypatch, caplog):
+    """An unstable simulation's warning is logged under flexbench.mujoco; no MUJOCO_LOG.TXT appears in the cwd."""
+    import logging
+
+    import mujoco
+
+    import flexbench_mujoco  # noqa: F401  (installs the handler)
+
+    monkeypatch.chdir(tmp_path)
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='0.1'/></body></worldbody></mujoco>")
+    data = mujoco.MjData(model)
+    data.qvel[:] = 1e300
+    with caplog.at_level(logging.WARNING, logger="flexbench.mujoco"):
+        mujoco.mj_step(model, data)
+    assert any("unstable" in r.getMessage().lower() for r in caplog.records), caplog.text
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
