@@ -1,16 +1,20 @@
 """Grasp proposals from an object's handle geometry (no learned model) and their reach check by inverse kinematics.
 
 Proposals (`propose_grasps`, simulator-free, in the target link's frame): the gripper approaches the handle along
--`handle_normal` (into the part's front face). For each closing direction c in the plane across the approach
-(GRASP_ANGLES of them) and a few centres along the handle, the two jaw contacts are the handle faces extremal along
-c; the pair is antipodal when both faces' normals lie inside the friction cone about the closing line (their mean
-|n . c| is the quality). A pair wider than the gripper's stroke, or narrower than MIN_WIDTH, is dropped. Ranking:
-quality, then closeness of the centre to the handle's middle. The TCP sits at the handle's mid-depth along the
-normal, on the closing line. Every gripper's end-effector frame (robosuite's `eef`) has z along the approach (out
-of the hand) and x along the jaws' closing line (measured on all three arms), so a grasp is one TCP pose.
+-`handle_normal` (into the part's front face), or along it turned by APPROACH_TILTS_DEG either way about the
+vertical or the handle's length axis (handles turned away from the arm). For each closing direction c in the plane
+across the approach (GRASP_ANGLES of them) and a few centres along the handle, the two jaw contacts are the handle
+faces extremal along c; the pair is antipodal when both faces' normals lie inside the friction cone about the
+closing line (their mean |n . c| is the quality). A pair wider than the gripper's stroke, or narrower than
+MIN_WIDTH, is dropped. Ranking: tilt, quality, then closeness of the centre to the handle's middle. The TCP sits at
+the handle's mid-depth along the approach, or further out where the closing fingertips (GRIPPER_TIP past the TCP)
+would come within FACE_CLEARANCE of the face, on the closing line. Every gripper's end-effector frame (robosuite's
+`eef`) has z along the approach (out of the hand) and x along the jaws' closing line (measured on all three arms),
+so a grasp is one TCP pose.
 
-Reach (`reach_check`): batched damped least squares through the backend's own kinematics (the RobotView's pose
-and Jacobian after a joint-state write), for the pre-grasp and the grasp pose, within the joint limits.
+Reach (`solve_ik`, `first_reachable`): batched damped least squares through the backend's own kinematics (the
+RobotView's pose and Jacobian after a joint-state write), for the pre-grasp and the grasp pose, within the joint
+limits; position only with `IKConfig(orient=False)`.
 """
 
 from __future__ import annotations
