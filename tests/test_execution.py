@@ -13,9 +13,11 @@ from flexbench.cli.main import app
 from flexbench.evaluation.results import FAILURE_REASONS, read_results
 from flexbench.execution import ExecConfig, execute_object, propose_grasps
 from flexbench.execution.evaluate import evaluate_with_robot, failure_counts
-from flexbench.execution.executor import HANDLE_HEIGHT, Execution, build_robot_scene, placement
+from flexbench.estimation import set_open_fraction
+from flexbench.execution.executor import HANDLE_HEIGHT, PRE_GRASP, Execution, build_robot_scene, placement
 from flexbench.execution.grasp import (FACE_CLEARANCE, GRIPPER_STROKE, GRIPPER_TIP, IKConfig, _handle_triangles,
                                       rotation_vector, solve_ik, world_pose)
+from flexbench.execution.path import PATH_MARGIN, PATH_STEPS, path_reachable
 from flexbench.geometry import quat_to_matrix
 from flexbench.learn.policy import AnalyticPolicy
 from flexbench.objects.loader import load_object
@@ -203,3 +205,46 @@ def test_a_broken_weld_is_a_lost_grasp(cabinet):
         assert run.failure == ["", "grasp_lost: the handle slipped out of the gripper"], run.failure
     finally:
         scene.close()
+
+
+@pytest.fixture(scope="module")
+def dishwasher():
+    return bundled("dishwasher_s2_000")
+
+
+def test_a_grasp_path_holds_the_grasp_on_the_opening_link_clear_of_the_limits(dishwasher):
+    """The path's configurations put the TCP on the chosen grasp, carried by the link, at each of its open
+    fractions, every joint PATH_MARGIN clear of its limits; the follower's posture is the path's configuration at
+    each path point and the mean of two neighbours midway between them."""
+    config = ExecConfig(grasp="attach", trials=1)
+    scene = build_robot_scene(dishwasher, config, np.array([-0.22]))
+    try:
+        view, desc = scene.robots, scene.robots.description
+        candidates = propose_grasps(dishwasher, GRIPPER_STROKE["PandaGripper"], GRIPPER_TIP["PandaGripper"])
+        path = path_reachable(scene, candidates, np.array([desc.home]), PRE_GRASP, 0.0, 0.8, np.array([True]))
+        assert path.chosen[0] >= 0
+        assert np.minimum(path.q - desc.lower, desc.upper - path.q).min() >= PATH_MARGIN
+        local = candidates[path.chosen[0]].pose()[None]
+        for fraction, q, tcp in zip(np.linspace(0.0, 0.8, PATH_STEPS), path.q[0], path.tcp[0]):
+            set_open_fraction(scene, float(fraction))
+            view.set_joint_state([0], q[None])
+            target = world_pose(scene.link_poses(), local)
+            np.testing.assert_allclose(view.ee_poses()[0, :3], target[0, :3], atol=5e-3)
+            np.testing.assert_allclose(tcp, target[0, :3], atol=1e-9)
+        run = Execution(scene, AnalyticPolicy(), config)
+        run.path, run.on_path = path, np.array([True])
+        for j in range(PATH_STEPS):
+            run.follow_path(path.tcp[:, j])
+            np.testing.assert_allclose(run.osc.posture, path.q[:, j], atol=1e-9)
+        run.follow_path(path.tcp[:, :2].mean(axis=1))
+        np.testing.assert_allclose(run.osc.posture, path.q[:, :2].mean(axis=1), atol=1e-9)
+    finally:
+        scene.close()
+
+
+def test_an_attached_door_opens_where_the_first_reachable_grasp_stalls_the_arm(dishwasher):
+    """dishwasher_s2_000 at yaw -0.22: the first proposal passing IK at the closed door left the Panda's joints 4 and 7
+    at their limits at 0.40 open (timeout); the grasp chosen along its path and the posture following it open it."""
+    config = ExecConfig(grasp="attach", trials=1, yaw_range=(-0.22, -0.22))
+    batch = execute_object(AnalyticPolicy(), dishwasher, config)
+    assert batch.metrics.success.all(), (batch.failures, batch.metrics.open_fraction)

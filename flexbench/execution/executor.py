@@ -11,9 +11,11 @@ reads `grasp+open0.4`). `yaw_range` narrows the yaw draw (a study of one orienta
 
 Phases (control steps at 20 Hz, 25 OSC substeps each):
 1. grasp: proposals from the handle (flexbench.execution.grasp), the first whose pre-grasp (PRE_GRASP m back
-   along the approach) and grasp poses both pass IK; none: `grasp_lost: no grasp proposal passed IK`. The arm is set
-   at the pre-grasp configuration (no transit planning), approaches in a straight line (`approach_steps`), closes
-   the gripper (`close_steps`); the grasp holds when the driven joints stopped short of fully closed (something is
+   along the approach) and grasp poses both pass IK; none: `grasp_lost: no grasp proposal passed IK`. Among those,
+   the first whose grasp, carried by the link, stays within IK to `success_fraction` open clear of the joint limits
+   (flexbench.execution.path) is taken instead where one exists, with its pre-grasp on that path's elbow branch.
+   The arm is set at the pre-grasp configuration (no transit planning), approaches in a straight line
+   (`approach_steps`), closes the gripper (`close_steps`); the grasp holds when the driven joints stopped short of fully closed (something is
    between the pads; their opposite forces cancel in the net finger force, so that is no test); else `grasp_lost`.
    `grasp="attach"` (a study mode that separates control from grasping) welds the TCP to the target link where
    the approach ended (RobotView.attach) instead, the gripper left open, for the rest of the trial: no closing
@@ -25,7 +27,8 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    from the estimated axis]), each force F turned into the OSC target eef + FORCE_TO_OFFSET * F (the authors' code
    uses 0.1 with robosuite's delta scaling; here 0.005 m/N, so the 5 N cap commands 2.5 cm, which the OSC's kp 150
    turns into ~10 N at the handle against a stalled part, within what the pads' friction holds), the hand's
-   orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide); until
+   orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide), the OSC's
+   null-space posture the grasp path's configuration nearest the TCP (`follow_path`; home without a path); until
    >= `success_fraction` of the range (success) or `episode_steps` (`timeout`). The TCP drifting
    GRASP_LOST_DISTANCE m from its grasp point on the link (across the handle's length), or the gripper closing on
    nothing, is `grasp_lost`; an arm beyond the velocity bound is `sim_error: unstable`.
@@ -48,6 +51,7 @@ from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
 from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspCandidate, GraspError, first_reachable,
                                       propose_grasps)
+from flexbench.execution.path import path_reachable
 from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
 from flexbench.geometry import cross, quat_rotate, transform_points
@@ -229,6 +233,12 @@ class Execution:
             candidates = []
         home = np.tile(desc.home, (self.n, 1))
         chosen, q_pre, goal = first_reachable(view, self.backend.link_poses().copy(), candidates, home, PRE_GRASP)
+        # a grasp the arm can hold to the success fraction, on the branch that does, wherever one exists
+        path = path_reachable(self.backend, candidates, home, PRE_GRASP, cfg.start_open, cfg.success_fraction,
+                              chosen >= 0)
+        held = path.chosen >= 0
+        chosen[held], q_pre[held], goal[held] = path.chosen[held], path.q_pre[held], path.goal[held]
+        self.path = path
         found = chosen >= 0
         for i in np.flatnonzero(found):
             candidate = candidates[chosen[i]]
@@ -329,6 +339,19 @@ class Execution:
         self.peak, self.force_sum, self.work, self.chi_sum = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         self.running = self.active.copy()
         self.phase, self.policy_state = "policy", np.zeros((n, 6))
+        self.on_path = self.path.chosen >= 0
+
+    def follow_path(self, p: np.ndarray) -> None:
+        """The OSC's null-space posture of each arm with a grasp path: the path's configuration interpolated at the
+        point of its TCP polyline nearest the TCP at `p` (N, 3), so the redundancy keeps the arm on the branch that
+        reaches the far end."""
+        arms = np.flatnonzero(self.on_path)
+        tcp, q = self.path.tcp[arms], self.path.q[arms]
+        a, ab = tcp[:, :-1], np.diff(tcp, axis=1)
+        t = np.clip(np.sum((p[arms, None] - a) * ab, axis=2) / np.maximum(np.sum(ab * ab, axis=2), 1e-12), 0.0, 1.0)
+        segment = np.argmin(np.linalg.norm(a + t[..., None] * ab - p[arms, None], axis=2), axis=1)
+        rows, s = np.arange(len(arms)), t[np.arange(len(arms)), segment][:, None]
+        self.osc.posture[arms] = (1.0 - s) * q[rows, segment] + s * q[rows, segment + 1]
 
     def radial(self, p: np.ndarray) -> np.ndarray:
         """The vectors (N, 3) from the estimated axes to points `p`, across the axes."""
@@ -358,6 +381,7 @@ class Execution:
                                                    np.sum(self.radial0 * radial, axis=1)), 0.0)
         turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
         quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
+        self.follow_path(p)
         self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
         self.step()
         self.check_grasp()
