@@ -16,6 +16,7 @@ components. `EpisodeMeta.origin` is that root in the scene world (batched envs p
 from __future__ import annotations
 
 import functools
+import operator
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -51,9 +52,13 @@ class StepRecord:
     def __len__(self) -> int:
         return len(self.t)
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """Every field's array, in field order (one C call: the recorder takes them every control step)."""
+        return _arrays(self)
+
     def check(self, n: int) -> None:
         """ValueError naming every field whose shape is not (n, *its shape) (cheap: called every control step)."""
-        if [getattr(getattr(self, name), "shape", None) for name in _FIELD_NAMES] == _shapes(n):
+        if [getattr(getattr(self, name), "shape", None) for name in STEP_RECORD_NAMES] == _shapes(n):
             return
         bad = [f"{f.name} {np.shape(getattr(self, f.name))} (expected {(n, *f.shape)})" for f in STEP_RECORD_FIELDS
                if np.shape(getattr(self, f.name)) != (n, *f.shape)]
@@ -78,7 +83,8 @@ class RecordField:
 STEP_RECORD_FIELDS: tuple[RecordField, ...] = tuple(
     RecordField(f.name, f.metadata["dtype"], f.metadata["shape"], f.metadata["doc"]) for f in fields(StepRecord)
 )
-_FIELD_NAMES = tuple(f.name for f in STEP_RECORD_FIELDS)
+STEP_RECORD_NAMES = tuple(f.name for f in STEP_RECORD_FIELDS)
+_arrays = operator.attrgetter(*STEP_RECORD_NAMES)
 
 
 @functools.lru_cache(maxsize=64)

@@ -334,6 +334,11 @@ def test_rows_without_an_open_episode_are_ignored_and_bad_shapes_rejected(tmp_pa
         rec.begin_episode(2, EpisodeMeta(0, 0, "b", "v", "o", "c", "revolute"))
         kept = random_rows(rng, 4, 0.05)
         rec.log_step(kept)
+        state = kept.state
+        kept.state = state[:, :5]  # the same StepRecord again, one array swapped for a bad one (checked again)
+        with pytest.raises(ValueError, match="state"):
+            rec.log_step(kept)
+        kept.state = state
         bad = random_rows(rng, 4, 0.1)
         bad.state = bad.state[:, :5]
         with pytest.raises(ValueError, match="state"):
@@ -523,6 +528,30 @@ def test_file_structure_follows_the_mcap_spec(synthetic):
                 assert (op, channel, log) == (0x05, channel_id, log_time)
             total += 9 + length
         assert total == index.message_index_length
+
+
+def test_writer_process_ring_wraps_grows_and_bounds_pending_batches(tmp_path, monkeypatch):
+    """Through a ring smaller than one long episode and at most 2 unanswered batches, the writer process writes
+    the same episodes and viewer messages as a recording in the calling process."""
+    from flexbench.recording import writer_process
+
+    monkeypatch.setattr(writer_process, "RING_BYTES", 8 * STEP_SIZE)
+    monkeypatch.setattr(writer_process, "MAX_PENDING", 2)
+    lengths = [[5, 300, 1, 4], [3] * 30, [17, 2, 9, 30]]
+    paths = {mode: tmp_path / f"{mode}.mcap" for mode in ("process", "inline")}
+    expected = {mode: record_synthetic(path, lengths, viewer_every=2, seed=3, writer_process=mode == "process")
+                for mode, path in paths.items()}
+    topics = {}
+    for mode, path in paths.items():
+        assert validate(path) == []
+        with McapEpisodes(path) as episodes:
+            assert len(episodes) == len(expected[mode]) == 38
+            for episode in episodes:
+                assert_episode_equal(episode, expected["inline"][episode.meta.index])
+        with open(path, "rb") as f:
+            topics[mode] = sorted((channel.topic, message.sequence) for _, channel, message in
+                                  make_reader(f).iter_messages())
+    assert topics["process"] == topics["inline"]
 
 
 def test_a_dead_writer_process_is_an_error_naming_the_file(tmp_path):

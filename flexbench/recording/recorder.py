@@ -34,6 +34,7 @@ File layout (all documented choices):
 from __future__ import annotations
 
 import json
+import operator
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Sequence
@@ -41,7 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from flexbench.recording.closing import ClosesOnExit
-from flexbench.records import STEP_RECORD_FIELDS, EpisodeMeta, StepRecord
+from flexbench.records import STEP_RECORD_NAMES, EpisodeMeta, StepRecord
 from flexbench.recording.episode_file import STEP_CHANNEL_ID, EpisodeFile
 from flexbench.recording.schema import STEP_SCHEMA_NAME, STEP_SCHEMA_VERSION, step_record_layout
 from flexbench.recording.writer_process import WriterProcess
@@ -104,6 +105,7 @@ class McapRecorder(ClosesOnExit):
         self._set_rows(0)
         self._open_ids = np.zeros(0, dtype=np.int64)
         self._open_ids_stale = False  # _open changed since _open_ids was sorted
+        self._checked: tuple = (None,) * len(STEP_RECORD_NAMES)  # the arrays log_step last checked (held)
         self._closed = False
         self.episodes_written = 0
 
@@ -130,8 +132,11 @@ class McapRecorder(ClosesOnExit):
         buffers: views into the env's own buffers are fine."""
         if not self._open:
             return
+        values = rows.arrays()
         n = len(rows.state)
-        rows.check(n)
+        if not all(map(operator.is_, values, self._checked)):  # the same arrays as last step: checked then
+            rows.check(n)
+            self._checked = values
         ids = self._sorted_open_ids()
         if ids[-1] >= n:
             raise ValueError(f"episode open on instance {int(ids[-1])} but log_step got {n} rows")
@@ -140,7 +145,7 @@ class McapRecorder(ClosesOnExit):
         if self._k == len(self._log):
             self._make_room()
         row = self._log[self._k]
-        self._fill(row if n == len(row) else row[:n], rows)
+        self._fill(row if n == len(row) else row[:n], values)
         self._k += 1
 
     def log_initial(self, instances: np.ndarray, rows: StepRecord) -> None:
@@ -157,7 +162,7 @@ class McapRecorder(ClosesOnExit):
         rows.check(n)
         if len(self._rows) != n:
             self._set_rows(n)
-        self._fill(self._rows, rows)
+        self._fill(self._rows, rows.arrays())
         for name in ("t", "force", "reward", "success"):
             self._rows[name] = 0
         self._rows["active"] = True
@@ -165,10 +170,10 @@ class McapRecorder(ClosesOnExit):
         self._has_initial[ids] = True
 
     @staticmethod
-    def _fill(records: np.ndarray, rows: StepRecord) -> None:
-        """Write one step's rows into step records (one per instance)."""
-        for f in STEP_RECORD_FIELDS:
-            records[f.name] = getattr(rows, f.name)
+    def _fill(records: np.ndarray, values: tuple[np.ndarray, ...]) -> None:
+        """Write one step's rows (a StepRecord's arrays, in field order) into step records (one per instance)."""
+        for name, value in zip(STEP_RECORD_NAMES, values):
+            records[name] = value
 
     def end_episode(self, instance: int, success: bool, chi: float) -> None:
         """Write the episode open on `instance` (its steps, viewer messages, Metadata record) and flush."""
@@ -199,7 +204,7 @@ class McapRecorder(ClosesOnExit):
             parts.append(self._log_bytes[start : self._k, i])
             lengths.append(self._k - start + initial)
         # joined as raw bytes: concatenating packed records costs numpy a dtype promotion per part
-        self._file.write_episodes(np.concatenate(parts), metas, ids, success, chi, lengths)
+        self._file.write_episode_parts(parts, metas, ids, success, chi, lengths)
         self.episodes_written += len(ids)
         if not self._open:
             self._k = 0
