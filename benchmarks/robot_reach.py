@@ -8,9 +8,9 @@ Per object one scene holds every yaw of a uniform grid over the joint type's ran
 flexbench.execution.executor), as instances. For each yaw: does the handle point lie within the arm's reach at
 all (position-only IK), does a proposal approaching straight along -normal pass IK (pre-grasp and grasp, the
 executor's `first_reachable`), does any proposal (tilted approaches included: what the executor tries), and does
-that grasp, held rigidly on the moving link, stay within IK (joint limits included) as the part opens to 0.8 (what
-success asks), each open fraction seeded by the last (indicative, not a strict bound: the OSC tracks looser than
-IK's 5 mm / 3 deg). No dynamics stepping and no collision checks. Printed per robot x category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
+one, held rigidly on the moving link, stay within IK (joint limits included) as the part opens to 0.8 (what
+success asks: the executor's `path_reachable`, solved from 0.8 back to closed on one elbow branch; indicative, not a
+strict bound: the OSC tracks looser than IK's 5 mm / 3 deg). No dynamics stepping and no collision checks. Printed per robot x category and per object, with the yaws reached. Exit code 0 when it ran, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -25,19 +25,16 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from flexbench.estimation import set_open_fraction
 from flexbench.execution import ExecConfig
 from flexbench.execution.executor import PRE_GRASP, YAW_RANGE, build_robot_scene
 from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspError, IKConfig, first_reachable,
-                                      propose_grasps, solve_ik, world_pose)
+                                      propose_grasps, solve_ik)
+from flexbench.execution.path import path_reachable
 from flexbench.geometry import transform_points
 from flexbench.objects.mesh import ObjectError
 from flexbench.objects.model import ArticulatedObject
 from flexbench.objects.splits import SplitError, select_split_objects
 from flexbench.robots import ROBOTS, robot as robot_description
-
-
-PATH_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)  # open fractions on the way to success, each checked by IK
 
 
 def yaw_grid(joint: str, count: int) -> np.ndarray:
@@ -48,7 +45,7 @@ def yaw_grid(joint: str, count: int) -> np.ndarray:
 
 def reach(obj: ArticulatedObject, robot: str, backend: str, yaws: np.ndarray) -> dict[str, np.ndarray]:
     """Per yaw: handle point within reach, a proposal approaching along -normal passes IK, any proposal does, and
-    that grasp stays within IK to PATH_FRACTIONS[-1] open."""
+    one stays within IK to 0.8 open clear of the joint limits (path_reachable)."""
     scene = build_robot_scene(obj, ExecConfig(robot=robot, backend=backend, trials=len(yaws)), yaws)
     try:
         view, desc = scene.robots, scene.robots.description
@@ -66,16 +63,9 @@ def reach(obj: ArticulatedObject, robot: str, backend: str, yaws: np.ndarray) ->
             candidates = []
         straight = [c for c in candidates if c.tilt == 0.0]
         straight_ok = first_reachable(view, links, straight, home, PRE_GRASP)[0] >= 0
-        chosen, q_pre, goal = first_reachable(view, links, candidates, home, PRE_GRASP)
-        # the chosen grasp held on the moving link along the opening, each fraction seeded by the one before
-        path_ok, arms = chosen >= 0, np.flatnonzero(chosen >= 0)
-        q = solve_ik(view, arms, goal[arms], q_pre[arms])[0]
-        local = np.array([candidates[k].pose() if k >= 0 else np.eye(7)[3] for k in chosen])
-        for fraction in PATH_FRACTIONS:
-            set_open_fraction(scene, fraction)
-            target = world_pose(scene.link_poses(), local)
-            q, ok = solve_ik(view, arms, target[arms], q)
-            path_ok[arms[~ok]] = False
+        chosen = first_reachable(view, links, candidates, home, PRE_GRASP)[0]
+        # the executor's path choice: a grasp held on the moving link to 0.8 open by IK on one elbow branch
+        path_ok = path_reachable(scene, candidates, home, PRE_GRASP, 0.0, 0.8, chosen >= 0).chosen >= 0
         return {"point": point_ok, "straight": straight_ok, "any": chosen >= 0, "path": path_ok,
                 "proposals": np.full(n, len(candidates))}
     finally:
