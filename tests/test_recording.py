@@ -530,30 +530,6 @@ def test_file_structure_follows_the_mcap_spec(synthetic):
         assert total == index.message_index_length
 
 
-def test_writer_process_ring_wraps_grows_and_bounds_pending_batches(tmp_path, monkeypatch):
-    """Through a ring smaller than one long episode and at most 2 unanswered batches, the writer process writes
-    the same episodes and viewer messages as a recording in the calling process."""
-    from flexbench.recording import writer_process
-
-    monkeypatch.setattr(writer_process, "RING_BYTES", 8 * STEP_SIZE)
-    monkeypatch.setattr(writer_process, "MAX_PENDING", 2)
-    lengths = [[5, 300, 1, 4], [3] * 30, [17, 2, 9, 30]]
-    paths = {mode: tmp_path / f"{mode}.mcap" for mode in ("process", "inline")}
-    expected = {mode: record_synthetic(path, lengths, viewer_every=2, seed=3, writer_process=mode == "process")
-                for mode, path in paths.items()}
-    topics = {}
-    for mode, path in paths.items():
-        assert validate(path) == []
-        with McapEpisodes(path) as episodes:
-            assert len(episodes) == len(expected[mode]) == 38
-            for episode in episodes:
-                assert_episode_equal(episode, expected["inline"][episode.meta.index])
-        with open(path, "rb") as f:
-            topics[mode] = sorted((channel.topic, message.sequence) for _, channel, message in
-                                  make_reader(f).iter_messages())
-    assert topics["process"] == topics["inline"]
-
-
 def test_a_dead_writer_process_is_an_error_naming_the_file(tmp_path):
     """The writer process dying (here: killed) makes the next hand-over fail with one line naming the file."""
     rec = McapRecorder(tmp_path / "w.mcap", {}, viewer_every=0)

@@ -73,8 +73,7 @@ class EpisodeFile:
                        chi: list[float], lengths: list[int]) -> None:
         """Write consecutive episodes' step records (`data`: their raw bytes, one uint8 row per record, `lengths[k]`
         records each, per-episode fields still unset) as shared chunk(s), then one Metadata record each, and
-        flush. The records are filled in place: `data` must be the caller's to change (nothing keeps it after the
-        call: a writer process reuses its ring)."""
+        flush. The records are filled in place: `data` must be the caller's to change."""
         records = np.ascontiguousarray(data).reshape(-1).view(self._layout.dtype)
         times, lifetimes = self._write_steps(records, lengths, metas, ids)
         for meta, instance, ok, x, length, (start_ns, end_ns) in zip(metas, ids, success, chi, lengths, times):
@@ -82,18 +81,13 @@ class EpisodeFile:
                                       format_episode_info(meta, instance, ok, x, length, start_ns, end_ns))
         self._writer.flush()
         if self.viewer_every and len(records):
-            # steps 0, k, 2k, ... of each episode (one episode: a plain slice, the common case and cheaper), copied
+            # steps 0, k, 2k, ... of each episode (one episode: a plain slice, the common case and cheaper)
             shown = slice(None, None, self.viewer_every) if len(ids) == 1 else records["step"] % self.viewer_every == 0
-            raw = records.view(np.uint8).reshape(len(records), -1)
-            self._viewer_pending.append(raw[shown].copy() if len(ids) == 1 else raw[shown])
+            self._viewer_pending.append(records.view(np.uint8).reshape(len(records), -1)[shown])
             self._viewer_lifetimes.append(np.repeat(lifetimes, lengths)[shown])
             self._viewer_pending_steps += len(self._viewer_pending[-1])
             if self._viewer_pending_steps >= VIEWER_BATCH_STEPS:
                 self._write_viewer()
-
-    def write_episode_parts(self, parts: list[np.ndarray], *args) -> None:
-        """`write_episodes` of the raw record rows in `parts`, joined (a writer process joins them into its ring)."""
-        self.write_episodes(np.concatenate(parts), *args)
 
     def _write_steps(self, records: np.ndarray, lengths: list[int], metas: list[EpisodeMeta],
                      ids: list[int]) -> tuple[list[tuple[int, int]], np.ndarray]:

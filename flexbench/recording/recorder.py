@@ -204,7 +204,7 @@ class McapRecorder(ClosesOnExit):
             parts.append(self._log_bytes[start : self._k, i])
             lengths.append(self._k - start + initial)
         # joined as raw bytes: concatenating packed records costs numpy a dtype promotion per part
-        self._file.write_episode_parts(parts, metas, ids, success, chi, lengths)
+        self._file.write_episodes(np.concatenate(parts), metas, ids, success, chi, lengths)
         self.episodes_written += len(ids)
         if not self._open:
             self._k = 0
