@@ -125,8 +125,9 @@ def test_killed_run_loses_at_most_one_checkpoint_interval(tmp_path):
     saved = json.loads(card_path.read_text())
     assert saved["status"] == "running" and saved["env_steps"] >= 2 * interval
     card = train_cli(out, "--resume", "--max-steps", str(saved["env_steps"] + 1440))
-    # the resumed run starts from the last checkpoint: nothing before it was lost
-    assert card["resumed_at_env_steps"] == [saved["env_steps"]]
+    # the resumed run starts from the last checkpoint: nothing before it was lost (the card is written just after
+    # its checkpoint, so a kill between the two leaves the card one interval behind the checkpoint it resumes from)
+    assert card["resumed_at_env_steps"] in ([saved["env_steps"]], [saved["env_steps"] + interval])
     assert card["env_steps"] == saved["env_steps"] + 1440 and card["status"] == "max_steps"
     assert card["episodes"] > saved["episodes"] and card["updates"] > saved["updates"]
     curve = np.genfromtxt(out / "learning_curve.csv", delimiter=",", names=True)
