@@ -190,67 +190,34 @@ class RobotModel:
         return link_frames(self.urdf, dict(zip(self.joint_names, np.concatenate([arm_q, gripper_q]).tolist())))
 
 
-def _origin(element) -> np.ndarray:
-    """The 4x4 transform of a URDF <origin> element (identity when absent)."""
-    from flexbench.objects.urdf import rpy_matrix
-
-    T = np.eye(4)
-    if element is not None:
-        T[:3, :3] = rpy_matrix(*np.array(element.get("rpy", "0 0 0").split(), dtype=float))
-        T[:3, 3] = np.array(element.get("xyz", "0 0 0").split(), dtype=float)
-    return T
-
-
 @cache
 def robot_model(name: str) -> RobotModel:
     """The robot `name` from the exporter's URDF in the user cache (exported first if missing): its joint tree and
-    the collision meshes and boxes of each link (the exporter writes no visual-only geometry), merged per link.
-    The file is the exporter's own, read directly (the object reader's limits refuse e.g. the UR5e's 4 pi joints)."""
-    import xml.etree.ElementTree as ET
-
+    the collision meshes and boxes of each link (the exporter writes no visual-only geometry), merged per link."""
     from flexbench.backends.conformance import box_part
-    from flexbench.execution.recording import cached_robot_urdf
+    from flexbench.execution.recording import read_robot_urdf
     from flexbench.objects.mesh import read_mesh
-    from flexbench.objects.urdf import UrdfJoint, UrdfLink
     from flexbench.robots import robot
 
     desc = robot(name)
-    path = cached_robot_urdf(name)
-    root = ET.fromstring(path.read_text())
+    path, _, urdf = read_robot_urdf(name)
     gripper = set(desc.gripper.links)
-    links, meshes = {}, {}
-    for link in root.iter("link"):
-        link_name = link.get("name")
-        links[link_name] = UrdfLink(link_name, 0, [], [])
+    meshes = {}
+    for link_name, link in urdf.links.items():
         parts = []
-        for collision in link.iter("collision"):
-            T = _origin(collision.find("origin"))
-            mesh, box = collision.find("geometry/mesh"), collision.find("geometry/box")
-            if mesh is not None:
-                raw = read_mesh(path.parent / mesh.get("filename"), Path(mesh.get("filename")), path.parent)
-                vertices, faces = raw.vertices, raw.faces
-            elif box is not None:  # the finger pads
-                half = np.array(box.get("size").split(), dtype=float) / 2.0
-                part = box_part(-half, half)
-                vertices, faces = part.vertices, part.faces
-            else:
-                continue
-            parts.append((vertices @ T[:3, :3].T + T[:3, 3], np.asarray(faces, dtype=np.int64)))
+        for ref in link.collisions:
+            raw = read_mesh(path.parent / ref.filename, Path(ref.filename), path.parent)
+            parts.append(((raw.vertices * ref.mesh_scale) @ ref.origin[:3, :3].T + ref.origin[:3, 3], raw.faces))
+        for box in link.collision_boxes:  # the finger pads
+            part = box_part(-box.size / 2.0, box.size / 2.0)
+            parts.append((part.vertices @ box.origin[:3, :3].T + box.origin[:3, 3], part.faces))
         if parts:
             offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
             meshes[link_name] = VisualMesh(np.concatenate([v for v, _ in parts]),
-                                           np.concatenate([f + o for (_, f), o in zip(parts, offsets)]),
+                                           np.concatenate([np.asarray(f, dtype=np.int64) + o
+                                                           for (_, f), o in zip(parts, offsets)]),
                                            GRIPPER_RGBA if link_name in gripper else ARM_RGBA)
-    joints = []
-    for joint in root.iter("joint"):
-        axis = joint.find("axis")
-        joints.append(UrdfJoint(joint.get("name"), joint.get("type"), joint.find("parent").get("link"),
-                                joint.find("child").get("link"), _origin(joint.find("origin")),
-                                np.array((axis.get("xyz") if axis is not None else "1 0 0").split(), dtype=float),
-                                0.0, 0.0, False, 0))
-    children = {j.child for j in joints}
-    base = next(n for n in links if n not in children)
-    return RobotModel(UrdfObject(name, links, joints, base), meshes, (*desc.arm_joint_names, *desc.gripper.joint_names))
+    return RobotModel(urdf, meshes, (*desc.arm_joint_names, *desc.gripper.joint_names))
 
 
 @dataclass(frozen=True)

@@ -96,6 +96,14 @@ def cached_robot_urdf(name: str) -> Path:
     return found[-1]
 
 
+def read_robot_urdf(name: str) -> tuple[Path, str, UrdfObject]:
+    """The exporter's URDF of robot `name`: its path, its text and its parsed tree (a robot's hinges may span
+    -2 pi .. 2 pi, the UR5e's, past an articulated object's 2 pi range limit)."""
+    path = cached_robot_urdf(name)
+    text = path.read_text()
+    return path, text, parse_urdf(text, path, revolute_range_limit=2 * MAX_ANGLE_RAD)[0]
+
+
 @dataclass
 class TrialSteps:
     """The control steps of one batch of trials, each array (T, N, ...) once stacked."""
@@ -119,10 +127,7 @@ class RobotRecorder:
     (called by the executor), `end_batch` with their outcome; `close()` finishes the file."""
 
     def __init__(self, path: str | Path, robot: str, run_meta: dict) -> None:
-        self.urdf_path = cached_robot_urdf(robot)
-        text = self.urdf_path.read_text()
-        # a robot's hinges may span -2 pi .. 2 pi (UR5e), past an articulated object's 2 pi range limit
-        self.urdf: UrdfObject = parse_urdf(text, self.urdf_path, revolute_range_limit=2 * MAX_ANGLE_RAD)[0]
+        self.urdf_path, text, self.urdf = read_robot_urdf(robot)
         desc = robot_description(robot)
         self.joint_names = (*desc.arm_joint_names, *desc.gripper.joint_names)  # arm_q then gripper_q
         attachments = {f"robots/{robot}/robot.urdf": text.encode()}

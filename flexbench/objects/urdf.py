@@ -7,7 +7,7 @@ checked against the object limits (counts, coordinates, angles, mesh scales, joi
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,12 +41,22 @@ class GeometryRef:
     line: int
 
 
+@dataclass(frozen=True)
+class BoxRef:
+    """A `<collision>` box (a robot's finger pads): full `size` (m) and the 4x4 link -> box-centre transform."""
+
+    size: np.ndarray
+    origin: np.ndarray
+    line: int
+
+
 @dataclass
 class UrdfLink:
     name: str
     line: int
     visuals: list[GeometryRef]
     collisions: list[GeometryRef]
+    collision_boxes: list[BoxRef] = field(default_factory=list)  # kept for robots; objects use meshes only
 
 
 @dataclass(frozen=True)
@@ -171,15 +181,19 @@ class _Reader:
 
     def link(self, element: ET.Element) -> tuple[UrdfLink, list[str]]:
         name = self.required(element, "name")
-        refs, skipped = {"visual": [], "collision": []}, []
+        refs, skipped, boxes = {"visual": [], "collision": []}, [], []
         for kind in refs:
             for part in element.findall(kind):
                 ref = self.geometry(name, part)
                 if ref is None:
                     skipped.append(f"{self.shown}:{self.line(part)}: <{kind}> of link '{name}' has no <mesh> geometry; skipped")
+                    box = part.find("geometry/box")
+                    if kind == "collision" and box is not None:
+                        boxes.append(BoxRef(self.vector(box, "size", (0.0, 0.0, 0.0), MAX_COORDINATE_M),
+                                            self.origin(part), self.line(box)))
                 else:
                     refs[kind].append(ref)
-        return UrdfLink(name, self.line(element), refs["visual"], refs["collision"]), skipped
+        return UrdfLink(name, self.line(element), refs["visual"], refs["collision"], boxes), skipped
 
     def joint(self, element: ET.Element) -> UrdfJoint:
         name = self.required(element, "name")
