@@ -3,12 +3,14 @@ seed x trials ...), each trained, evaluated and optionally recorded into its own
 on Ray, resumable, merged into one results_raw.csv.
 
 SWEEP.yaml holds `cells:`, a mapping of Cell fields, each one value or a list of values (a grid axis; the grid is
-their product), and optionally `out:` (the sweep folder, relative to the file). `eval_backends` is a list of
+their product), or a list of such grids (their cells in turn), and optionally `out:` (the sweep folder, relative
+to the file). `eval_backends` is a list of
 backends (one value: every cell evaluates on all of them) or a list of such lists (an axis). A method is `td3` or `ppo` (trained, then
 evaluated) or a baseline policy (`analytic`, `random`, `constant`, `module:callable`: evaluated only, so its
 `train_backend` is `none` and cells that differ only there are one cell). `robot` is `none` (force space) or a
 robot of flexbench.robots.ROBOTS, whose cells are evaluated through the robot executor (flexbench.execution,
-grasp mode, matched physics, not recorded). For example:
+grasp mode, the cell's profile, not recorded). `train_profile` is the physics a trained method learns under (empty:
+the cell's `profile`), so a policy trained under matched physics can be executed under another. For example:
 
     out: runs/study
     cells:
@@ -19,8 +21,10 @@ grasp mode, matched physics, not recorded). For example:
       seed: [0, 1, 2]
       trials: 10
 
-Each cell has a deterministic id (readable fields and a hash of every field) and writes OUT/cells/<id>/: the
-training run folder (run card, policy, checkpoints), its results_raw.csv and cell.json, written last. A re-run
+Each cell has a deterministic id (readable fields and a hash of every field) and writes OUT/cells/<id>/: its
+results_raw.csv and cell.json, written last. A trained cell's training run (run card, policy, checkpoints) is
+OUT/training/<training id>/, shared by every cell with the same training fields (Cell.training: the same policy
+executed by three robots or under three profiles is trained once). A re-run
 skips every cell whose cell.json says done, resumes an interrupted training run from its checkpoint, and merges
 every done cell's rows into OUT/results_raw.csv (in grid order). A failed attempt is retried once; what still
 fails is listed in a failure table and the other cells finish.
@@ -48,7 +52,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import yaml
 
-from flexbench.runs import git_commit
+from flexbench.runs import git_commit, is_finished
 
 TRAINED_METHODS = ("td3", "ppo")
 CELL_FILE = "cell.json"
@@ -72,6 +76,7 @@ class Cell:
     eval_backends: tuple[str, ...] = ("mujoco",)
     joint: str = "prismatic"
     profile: str = "matched"
+    train_profile: str = ""  # the physics a trained method learns under; "": the cell's profile
     seed: int = 0
     trials: int = 10
     eval_seeds: int = 1
@@ -92,12 +97,27 @@ class Cell:
         return self.method in TRAINED_METHODS
 
     @property
+    def training(self) -> dict[str, Any]:
+        """The fields its training run depends on: cells that agree on them share one training run."""
+        names = ("method", "train_backend", "joint", "seed", "frame", "episode_steps", "num_envs", "max_train_steps",
+                 "max_train_time_s", "manifest", "train_split", "cpus")
+        return {**{n: getattr(self, n) for n in names}, "train_profile": self.train_profile or self.profile}
+
+    @property
+    def training_id(self) -> str:
+        """The shared training run's folder name: readable fields, then 10 hex digits of the training fields' hash."""
+        t = self.training
+        digest = hashlib.sha256(json.dumps(t, sort_keys=True).encode()).hexdigest()[:10]
+        return f"{t['method']}_{t['train_backend']}_{t['joint']}_{t['train_profile']}_s{t['seed']}_{digest}"
+
+    @property
     def id(self) -> str:
         """Readable fields, then 10 hex digits of the hash of every field: the same cell, the same id."""
         digest = hashlib.sha256(json.dumps(dataclasses.asdict(self), sort_keys=True).encode()).hexdigest()[:10]
         method = self.method.replace(":", "-").replace("/", "-").replace(".", "-")
         robot = "" if self.robot == "none" else f"_{self.robot}"
-        return f"{method}_{self.train_backend}{robot}_{self.joint}_{self.profile}_s{self.seed}_{digest}"
+        trained_under = "" if self.train_profile in ("", self.profile) else f"_{self.train_profile}-trained"
+        return f"{method}_{self.train_backend}{robot}_{self.joint}_{self.profile}{trained_under}_s{self.seed}_{digest}"
 
 
 FIELDS = {f.name: f for f in dataclasses.fields(Cell)}
@@ -138,10 +158,11 @@ def _check(where: str, cell: Cell) -> Cell:
             raise SweepError(f"{where}: record: robot cells are not recorded (the executor has no recorder yet)")
     if cell.joint not in ("prismatic", "revolute"):
         raise SweepError(f"{where}: joint: expected prismatic or revolute, got {cell.joint!r}")
-    try:
-        load_profile(cell.profile)  # every profile, robot cells included (flexbench.execution.profile)
-    except ProfileError as exc:
-        raise SweepError(f"{where}: profile: {exc}") from None
+    for name in ("profile", "train_profile") if cell.train_profile else ("profile",):
+        try:
+            load_profile(getattr(cell, name))  # every profile, robot cells included (flexbench.execution.profile)
+        except ProfileError as exc:
+            raise SweepError(f"{where}: {name}: {exc}") from None
     for name in ("trials", "eval_seeds", "episode_steps", "num_envs", "max_train_steps", "cpus"):
         if getattr(cell, name) < 1:
             raise SweepError(f"{where}: {name}: expected >= 1, got {getattr(cell, name)}")
@@ -151,11 +172,12 @@ def _check(where: str, cell: Cell) -> Cell:
             load_backend(backend)
         except BackendError as exc:
             raise SweepError(f"{where}: {exc}") from None
-    return cell if cell.trained else dataclasses.replace(cell, train_backend="none")
+    return cell if cell.trained else dataclasses.replace(cell, train_backend="none", train_profile="")
 
 
 def load_sweep(path: Path) -> tuple[list[Cell], Path | None]:
-    """The grid's cells (in grid order, duplicates dropped) and the `out:` folder of a sweep file."""
+    """The grid's cells (in grid order, duplicates dropped) and the `out:` folder of a sweep file. `cells:` is one
+    grid (a mapping) or a list of grids, whose cells are taken in turn."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -163,28 +185,35 @@ def load_sweep(path: Path) -> tuple[list[Cell], Path | None]:
         raise SweepError(f"{path}: cannot read it ({exc.strerror or exc})") from None
     except yaml.YAMLError as exc:
         raise SweepError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
-    if not isinstance(data, dict) or not isinstance(data.get("cells"), dict):
-        raise SweepError(f"{path}: expected a mapping with 'cells:' (a mapping of cell fields)")
+    grids = data.get("cells") if isinstance(data, dict) else None
+    grids = [grids] if isinstance(grids, dict) else grids
+    if not (isinstance(grids, list) and grids and all(isinstance(g, dict) for g in grids)):
+        raise SweepError(f"{path}: expected a mapping with 'cells:' (a mapping of cell fields, or a list of them)")
     unknown = sorted(set(data) - {"cells", "out"})
     if unknown:
         raise SweepError(f"{path}: unknown top-level key(s) {', '.join(map(str, unknown))}; expected cells, out")
-    spec = data["cells"]
+    cells: dict[str, Cell] = {}
+    for number, spec in enumerate(grids):
+        where = f"{path}: cells" if len(grids) == 1 else f"{path}: cells[{number}]"
+        for cell in _grid(where, spec):
+            cells.setdefault(cell.id, cell)
+    out = data.get("out")
+    return list(cells.values()), (path.parent / out if isinstance(out, str) else None)
+
+
+def _grid(where: str, spec: dict[Any, Any]) -> list[Cell]:
+    """The checked cells of one grid: the product of its axes (a field given a list), in order."""
     bad = sorted(str(k) for k in spec if k not in FIELDS)
     if bad:
-        raise SweepError(f"{path}: unknown cell field(s) {', '.join(bad)}; expected {', '.join(FIELDS)}")
+        raise SweepError(f"{where}: unknown cell field(s) {', '.join(bad)}; expected {', '.join(FIELDS)}")
     axes: dict[str, list[Any]] = {}
     for name, raw in spec.items():
         is_axis = isinstance(raw, list) and (name != "eval_backends" or all(isinstance(v, list) for v in raw))
         values = raw if is_axis else [raw]
         if not values:
-            raise SweepError(f"{path}: cells.{name}: an empty list gives no cells")
-        axes[name] = [_value(f"{path}: cells", name, v) for v in values]
-    cells: dict[str, Cell] = {}
-    for combo in itertools.product(*axes.values()):
-        cell = _check(f"{path}: cells", Cell(**dict(zip(axes, combo))))
-        cells.setdefault(cell.id, cell)
-    out = data.get("out")
-    return list(cells.values()), (path.parent / out if isinstance(out, str) else None)
+            raise SweepError(f"{where}.{name}: an empty list gives no cells")
+        axes[name] = [_value(where, name, v) for v in values]
+    return [_check(where, Cell(**dict(zip(axes, combo)))) for combo in itertools.product(*axes.values())]
 
 
 # ---- one cell -----------------------------------------------------------------------------------------------
@@ -200,19 +229,50 @@ def is_done(out: Path, cell: Cell) -> bool:
         return False
 
 
+def training_dir(out: Path, cell: Cell) -> Path:
+    """The training run folder a trained cell shares with every cell of the same training fields."""
+    return Path(out) / "training" / cell.training_id
+
+
+def train_once(cell: Cell, out: Path) -> Path:
+    """The cell's training run folder, trained (or resumed from its checkpoint) unless finished; a lock file makes
+    concurrent cells of the same training wait for one run rather than train twice."""
+    import fcntl
+
+    from flexbench.envs.force_space import EnvConfig
+    from flexbench.learn.train import TrainConfig, Trainer
+    from flexbench.runs import CARD_FILE, CHECKPOINT_FILE, is_finished
+
+    folder = training_dir(out, cell)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / f"{cell.training_id}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not is_finished(folder):
+            resume = (folder / CHECKPOINT_FILE).is_file()
+            if not resume:  # a card without a checkpoint: nothing was learned yet, start afresh
+                (folder / CARD_FILE).unlink(missing_ok=True)
+            t = cell.training
+            config = TrainConfig(backend=cell.train_backend, algo=cell.method, seed=cell.seed,
+                                 objects=f"{cell.manifest}:{cell.train_split}", max_steps=cell.max_train_steps,
+                                 max_time_s=cell.max_train_time_s, threads=cell.cpus,
+                                 env=EnvConfig(joint=cell.joint, frame=cell.frame, profile=t["train_profile"],
+                                               num_envs=cell.num_envs, episode_steps=cell.episode_steps))
+            Trainer(config, folder, resume=resume).run()
+    return folder
+
+
 def run_cell(cell: Cell, out: Path, commit: str) -> dict[str, Any]:
-    """Train (when the method is trained; resuming an interrupted run), evaluate on every eval backend, write the
-    cell's results_raw.csv and then cell.json; returns cell.json's content. `commit` is the sweep's git commit
-    (read once where the sweep starts: a cluster's workers may have no checkout)."""
+    """Train (when the method is trained and its shared training run is not finished; resuming an interrupted
+    run), evaluate on every eval backend, write the cell's results_raw.csv and then cell.json; returns cell.json's
+    content. `commit` is the sweep's git commit (read once where the sweep starts: a cluster's workers may have no
+    checkout)."""
     import torch
 
     import flexbench
-    from flexbench.envs.force_space import EnvConfig
     from flexbench.evaluation.eval import EvalConfig
     from flexbench.evaluation.results import RESULTS_FILE, write_results
-    from flexbench.learn.train import TrainConfig, Trainer
     from flexbench.objects.splits import load_split, load_split_objects
-    from flexbench.runs import CARD_FILE, CHECKPOINT_FILE, atomic_write_bytes, hardware, is_finished
+    from flexbench.runs import atomic_write_bytes, hardware
     from flexbench.transfer import evaluate_everywhere
 
     start = time.perf_counter()
@@ -220,23 +280,14 @@ def run_cell(cell: Cell, out: Path, commit: str) -> dict[str, Any]:
     folder = cell_dir(out, cell)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / ERROR_FILE).unlink(missing_ok=True)
-    if cell.trained and not is_finished(folder):
-        resume = (folder / CHECKPOINT_FILE).is_file()
-        if not resume:  # a card without a checkpoint: nothing was learned yet, start afresh
-            (folder / CARD_FILE).unlink(missing_ok=True)
-        config = TrainConfig(backend=cell.train_backend, algo=cell.method, seed=cell.seed,
-                             objects=f"{cell.manifest}:{cell.train_split}", max_steps=cell.max_train_steps,
-                             max_time_s=cell.max_train_time_s, threads=cell.cpus,
-                             env=EnvConfig(joint=cell.joint, frame=cell.frame, profile=cell.profile,
-                                           num_envs=cell.num_envs, episode_steps=cell.episode_steps))
-        Trainer(config, folder, resume=resume).run()
+    trained = train_once(cell, out) if cell.trained else None
     entries = [e for e in load_split(cell.manifest, cell.test_split) if e.joint_type == cell.joint]
     objects = [o for o in load_split_objects(cell.manifest, cell.test_split) if o.joint_type == cell.joint]
     # Baselines' evaluation seeds follow the cell's seed, so their seeds are independent samples too.
     first_seed = 0 if cell.trained else cell.seed * cell.eval_seeds
     config = EvalConfig(trials=cell.trials, seeds=cell.eval_seeds, first_seed=first_seed,
                         episode_steps=cell.episode_steps, profile=cell.profile)
-    source, categories = str(folder) if cell.trained else cell.method, [e.category for e in entries]
+    source, categories = str(trained) if trained else cell.method, [e.category for e in entries]
     provenance = (hardware(), flexbench.__version__, commit)
     if cell.robot == "none":
         rows = evaluate_everywhere(source, objects, categories, cell.eval_backends, config, cell.test_split,
@@ -246,7 +297,7 @@ def run_cell(cell: Cell, out: Path, commit: str) -> dict[str, Any]:
     rows = [dataclasses.replace(r, run_id=cell.id) for r in rows]  # one cell, one run id (baselines included)
     write_results(folder / RESULTS_FILE, rows)
     record = {"id": cell.id, "status": DONE, "cell": dataclasses.asdict(cell), "rows": len(rows),
-              "wall_time_s": round(time.perf_counter() - start, 3)}
+              "training": trained.name if trained else None, "wall_time_s": round(time.perf_counter() - start, 3)}
     atomic_write_bytes(json.dumps(record, indent=2).encode(), folder / CELL_FILE)
     return record
 
@@ -350,14 +401,22 @@ def _run_pool(cells: Sequence[Cell], out: Path, commit: str, workers: int, progr
 
 def _pool_loop(context: Any, cells: Sequence[Cell], out: Path, commit: str, workers: int,
                progress: Progress) -> dict[str, str]:
-    """Start attempts while their `cpus` fit in `workers` CPUs (one always runs, whatever its size); a failed first
-    attempt goes back to the end of the queue."""
+    """Start attempts while their `cpus` fit in `workers` CPUs (one always runs, whatever its size), passing over a
+    cell whose shared training run another running cell is still training; a failed first attempt goes back to the
+    end of the queue."""
     queue = [(c, 1) for c in cells]
     running: dict[Any, tuple[Cell, int]] = {}
     failed: dict[str, str] = {}
+
+    def startable(cell: Cell) -> bool:
+        if running and sum(c.cpus for c, _ in running.values()) + cell.cpus > workers:
+            return False
+        return not (cell.trained and any(c.training_id == cell.training_id for c, _ in running.values())
+                    and not is_finished(training_dir(out, cell)))
+
     while queue or running:
-        while queue and (not running or sum(c.cpus for c, _ in running.values()) + queue[0][0].cpus <= workers):
-            cell, attempt = queue.pop(0)
+        while (ready := next((i for i, (c, _) in enumerate(queue) if startable(c)), None)) is not None:
+            cell, attempt = queue.pop(ready)
             process = context.Process(target=_cell_process, args=(cell, out, commit), name=f"flexbench-cell-{cell.id}")
             process.start()
             running[process] = (cell, attempt)

@@ -105,14 +105,31 @@ def test_a_crashing_cell_fails_alone_after_a_retry_and_a_rerun_skips_the_done_ce
     assert len(read_results(out / RESULTS_FILE)) == len(rows)  # nothing written was lost
 
 
+def test_cells_of_one_training_share_one_training_run(tmp_path) -> None:
+    path = tmp_path / "grids.yaml"
+    path.write_text(yaml.safe_dump({"cells": [
+        {**TINY, "method": "td3", "eval_backends": [["mujoco"], ["pybullet"]]},
+        {**TINY, "method": "td3", "profile": "randomized", "train_profile": "matched"},
+        {**TINY, "method": "analytic", "train_profile": "randomized"}]}))  # a baseline ignores train_profile
+    cells, _ = load_sweep(path)
+    assert len(cells) == 4 and len({c.training_id for c in cells if c.trained}) == 1
+    assert cells[2].id.split("_")[3:5] == ["randomized", "matched-trained"] and cells[3].train_profile == ""
+    result = run_sweep(cells, tmp_path / "out", workers=2)
+    assert not result.failed and len(result.done) == 4
+    assert [d.name for d in (tmp_path / "out" / "training").iterdir() if d.is_dir()] == [cells[0].training_id]
+    rows = read_results(result.results)
+    assert [(r.method, r.profile, r.train_profile, r.eval_backend) for r in rows] == [
+        ("flex", "matched", "matched", "mujoco"), ("flex", "matched", "matched", "pybullet"),
+        ("flex", "randomized", "matched", "mujoco"), ("analytic", "matched", "none", "mujoco")]
+
+
 def test_an_interrupted_training_cell_resumes_from_its_checkpoint(tmp_path) -> None:
     cell = Cell(**{**TINY, "eval_backends": ("mujoco",), "max_train_steps": 400})
     out = tmp_path / "out"
     short = dataclasses.replace(cell, max_train_steps=200)
-    folder = out / "cells" / cell.id
+    folder = out / "training" / cell.training_id
     run_sweep([short], out)  # train 200 steps, then pretend the cell was killed before it finished
-    (out / "cells" / short.id).rename(folder)
-    (folder / CELL_FILE).unlink()
+    (out / "training" / short.training_id).rename(folder)
     card = json.loads((folder / "run_card.json").read_text())
     card["status"] = "interrupted"
     (folder / "run_card.json").write_text(json.dumps(card))

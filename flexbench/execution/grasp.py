@@ -30,6 +30,7 @@ from flexbench.geometry import cross, matrix_to_quat, quat_rotate, transform_poi
 from flexbench.objects.loader import handle_parts
 from flexbench.objects.model import ArticulatedObject
 
+STALLED_STEP = 1e-7  # rad: an IK iteration that moves no joint further has reached where it stays
 GRASP_ANGLES = 12  # closing directions tried about the approach axis
 FRICTION_CONE_COS = 0.7  # |n . c| of a jaw contact face: inside a cone of 45 deg (friction >= 1) about the closing line
 MIN_WIDTH = 0.004  # m: a narrower handle is a fin the pads cannot hold
@@ -220,9 +221,17 @@ def _damped_least_squares(view: RobotView, arms: np.ndarray, targets: np.ndarray
         ee, J = view.ee_poses()[arms], view.jacobians()[arms, :rows]
         err = np.concatenate([targets[:, :3] - ee[:, :3], rotation_vector(targets[:, 3:], ee[:, 3:])], axis=1)
         err = err[:, :rows]
+        within = (np.linalg.norm(err[:, :3], axis=1) <= config.position_tolerance) & (
+            (np.degrees(np.linalg.norm(err[:, 3:], axis=1)) <= config.angle_tolerance_deg) | (not config.orient))
+        if within.all():  # every arm already passes: more iterations would only polish it
+            break
         dq = np.einsum("nji,nj->ni", J, np.linalg.solve(J @ np.swapaxes(J, 1, 2) + eye, err))
         scale = np.minimum(1.0, config.max_step / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-12))
-        q = np.clip(q + scale * dq, lower, upper)
+        moved = np.clip(q + scale * dq, lower, upper)
+        stalled = np.abs(moved - q).max() < STALLED_STEP  # a stationary point (or pinned at limits): q stays
+        q = moved
+        if stalled:
+            break
     view.set_joint_state(arms, q)
     ee = view.ee_poses()[arms]
     position_error = np.linalg.norm(targets[:, :3] - ee[:, :3], axis=1)
@@ -245,9 +254,10 @@ def first_reachable(view: RobotView, links: np.ndarray, candidates: list[GraspCa
             break
         target = world_pose(links[todo], np.tile(candidate.pose(), (len(todo), 1)))
         q1, ok1 = solve_ik(view, todo, retreat(target, pre_grasp), seeds[todo], config)
-        _, ok2 = solve_ik(view, todo, target, q1, config)
-        ok = todo[ok1 & ok2]
-        chosen[ok], q_pre[ok], goal[ok] = k, q1[ok1 & ok2], target[ok1 & ok2]
+        todo, q1, target = todo[ok1], q1[ok1], target[ok1]  # the grasp pose only where the pre-grasp passed
+        _, ok2 = solve_ik(view, todo, target, q1, config) if len(todo) else (None, np.zeros(0, dtype=bool))
+        ok = todo[ok2]
+        chosen[ok], q_pre[ok], goal[ok] = k, q1[ok2], target[ok2]
     return chosen, q_pre, goal
 
 
