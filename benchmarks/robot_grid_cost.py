@@ -6,7 +6,7 @@ from it (leaderboards/robots_sweep.yaml).
 
 Run from the repository root (the tiny grid's manifest path is relative to it). The extrapolation: every trial of
 the full grid costs what one trial of the tiny analytic cell did (its cell wall time over its trials, startup and
-scene building included, on MuJoCo), every trained cell costs the tiny trained cell's training time (a prismatic
+scene building included, on MuJoCo), every training run costs the tiny trained cell's training time (a prismatic
 run: revolute runs take longer), spread over `workers` pool workers. With --per-backend the analytic cell is also
 run with 2 and 6 trials on every backend of the full grid, and the extrapolation uses each backend's own cost: a
 fixed part per cell and backend (startup, scenes) and a part per trial (the difference of the two runs over 4).
@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from flexbench.objects.splits import SplitError, load_split
-from flexbench.sweep import CELL_FILE, SweepError, cell_dir, load_sweep, run_sweep
+from flexbench.sweep import CELL_FILE, SweepError, cell_dir, load_sweep, run_sweep, training_dir
 
 LEADERBOARDS = Path(__file__).resolve().parents[1] / "leaderboards"
 
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: tiny cell(s) failed: {result.failed}", file=sys.stderr)
             return 1
         cells = {c: json.loads((cell_dir(out, c) / CELL_FILE).read_text()) for c in tiny}
-        train_s = max(json.loads((cell_dir(out, c) / "run_card.json").read_text())["wall_time_s"]
+        train_s = max(json.loads((training_dir(out, c) / "run_card.json").read_text())["wall_time_s"]
                       for c in tiny if c.trained)
         baseline = next(c for c in tiny if not c.trained)
         per_trial = cells[baseline]["wall_time_s"] / (baseline.trials * len(baseline.eval_backends))
@@ -72,10 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     smaller = [dataclasses.replace(c, trials=args.trials) for c in full if c.seed < args.seeds]
     for name, grid in (("full grid", full), (f"{args.seeds} seed(s), {args.trials} trials", smaller)):
         trials = sum(c.trials * c.eval_seeds * len(c.eval_backends) * objects[c.joint] for c in grid)
-        trained = sum(c.trained for c in grid)
+        trained = len({c.training_id for c in grid if c.trained})  # training runs: shared by their cells
         total = trained * train_s + sum(cost[b][0] + cost[b][1] * c.trials * c.eval_seeds * objects[c.joint]
                                         for c in grid for b in c.eval_backends)
-        print(f"{name}: {len(grid)} cells ({trained} trained), {trials} robot trials; "
+        print(f"{name}: {len(grid)} cells ({trained} training runs), {trials} robot trials; "
               f"{total:.0f} s of cell time = {total / 3600:.1f} h on 1 worker, "
               f"{total / 3600 / args.workers:.1f} h on {args.workers} workers")
     return 0

@@ -71,6 +71,7 @@ class LeaderboardRow:
     profile_version: str
     n_seeds: int
     n_episodes_total: int
+    n_success_total: int
     success_mean: float
     success_std: float
     success_ci95_lo: float
@@ -162,6 +163,17 @@ def estimate(values: Sequence[float], bounds: tuple[float, float] | None = None)
     return Estimate(mean, std, lo, hi)
 
 
+def wilson(successes: int, n: int) -> Estimate:
+    """A success rate over `n` independent episodes with its Wilson score 95 % interval (defined from one episode
+    on, inside [0, 1]; std NaN); all NaN when n is 0."""
+    if n <= 0:
+        return Estimate(*(float("nan"),) * 4)
+    z, p = 1.959963984540054, successes / n
+    centre, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    scale = 1 + z * z / n
+    return Estimate(p, float("nan"), max(0.0, (centre - half) / scale), min(1.0, (centre + half) / scale))
+
+
 def weighted_mean(pairs: Iterable[tuple[float, float]]) -> float:
     """The weighted mean of (value, weight) pairs whose value is defined; NaN when no weight remains."""
     num = den = 0.0
@@ -205,6 +217,7 @@ def aggregate(rows: Sequence[ResultRow]) -> list[LeaderboardRow]:
             profile_version=";".join(sorted({str(r.profile_version) for r in g})),
             n_seeds=len({independent_unit(r) for r in g}),
             n_episodes_total=sum(r.n_episodes for r in g),
+            n_success_total=sum(r.n_success for r in g),
             **stats,  # type: ignore[arg-type]
             **{f"fail_{reason}": sum(getattr(r, f"fail_{reason}") for r in g) for reason in FAILURE_REASONS},
             train_env_steps=_mean(float(r.train_env_steps) for r in runs.values()),
@@ -494,12 +507,16 @@ def _with_episodes(e: Estimate, n_episodes: int) -> str:
     return f"{_interval(e, 2)} (n {n_episodes})"
 
 
+TABLE_II_NOTE = ("Each cell: success over all its episodes (pooled over training runs or evaluation seeds, objects "
+                 "and trials) with its Wilson score 95 % interval, and the episode count n.")
+
+
 def table2_markdown(rows: Sequence[LeaderboardRow]) -> str:
-    """The paper's Table II per profile, evaluation backend and grasp mode: robot x category success [95 % CI] (n
-    episodes) of every trained policy executed on the backend it was trained on, the random, constant and analytic
-    baselines (a column each, empty where not run), and the paper's published FLEX number."""
+    """The paper's Table II per profile, evaluation backend and grasp mode: robot x category success [Wilson 95 %
+    interval] (n episodes) of every trained policy executed on the backend it was trained on, the random, constant
+    and analytic baselines (a column each, empty where not run), and the paper's published FLEX number."""
     robot = [r for r in rows if r.robot != NO_ROBOT]
-    out = []
+    out = [TABLE_II_NOTE, ""] if robot else []
     for profile, backend, grasp in sorted({(r.profile, r.eval_backend, r.grasp_mode) for r in robot}):
         on = [r for r in robot if (r.profile, r.eval_backend, r.grasp_mode) == (profile, backend, grasp)]
         trained = sorted({_label(r.method, r.train_profile) for r in on if r.train_backend == backend})
@@ -513,8 +530,8 @@ def table2_markdown(rows: Sequence[LeaderboardRow]) -> str:
         for rb, cat in sorted({(r.robot, r.object_category) for r in on},
                               key=lambda k: (_paper_order("robot", k[0]), _paper_order("category", k[1]))):
             paper = PAPER_TABLE_II.get((rb, cat))
-            texts = [_with_episodes(c.estimate("success"), c.n_episodes_total) if (c := cell.get((rb, cat, m)))
-                     else "" for m in columns]
+            texts = [_with_episodes(wilson(c.n_success_total, c.n_episodes_total), c.n_episodes_total)
+                     if (c := cell.get((rb, cat, m))) else "" for m in columns]
             out.append(f"| {rb} | {cat} | {'' if paper is None else f'{paper:.2f}'} | " + " | ".join(texts) + " |")
         out.append("")
     return "\n".join(out)

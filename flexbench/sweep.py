@@ -9,7 +9,7 @@ backends (one value: every cell evaluates on all of them) or a list of such list
 evaluated) or a baseline policy (`analytic`, `random`, `constant`, `module:callable`: evaluated only, so its
 `train_backend` is `none` and cells that differ only there are one cell). `robot` is `none` (force space) or a
 robot of flexbench.robots.ROBOTS, whose cells are evaluated through the robot executor (flexbench.execution,
-grasp mode, the cell's profile, not recorded). `train_profile` is the physics a trained method learns under (empty:
+grasp mode, the cell's profile; `record` writes the robot episodes, flexbench.execution.recording). `train_profile` is the physics a trained method learns under (empty:
 the cell's `profile`), so a policy trained under matched physics can be executed under another. For example:
 
     out: runs/study
@@ -37,6 +37,7 @@ torch threads (`cpus`) and one BLAS thread, so the same cell gives the same rows
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
@@ -154,8 +155,6 @@ def _check(where: str, cell: Cell) -> Cell:
 
         if cell.robot not in ROBOTS:
             raise SweepError(f"{where}: robot: expected none or one of {', '.join(ROBOTS)}, got {cell.robot!r}")
-        if cell.record:
-            raise SweepError(f"{where}: record: robot cells are not recorded (the executor has no recorder yet)")
     if cell.joint not in ("prismatic", "revolute"):
         raise SweepError(f"{where}: joint: expected prismatic or revolute, got {cell.joint!r}")
     for name in ("profile", "train_profile") if cell.train_profile else ("profile",):
@@ -293,7 +292,7 @@ def run_cell(cell: Cell, out: Path, commit: str) -> dict[str, Any]:
         rows = evaluate_everywhere(source, objects, categories, cell.eval_backends, config, cell.test_split,
                                    provenance, recorder_for=_recorder_for(cell, folder) if cell.record else None)
     else:
-        rows = _robot_rows(cell, source, objects, categories, first_seed, provenance)
+        rows = _robot_rows(cell, source, objects, categories, first_seed, provenance, folder)
     rows = [dataclasses.replace(r, run_id=cell.id) for r in rows]  # one cell, one run id (baselines included)
     write_results(folder / RESULTS_FILE, rows)
     record = {"id": cell.id, "status": DONE, "cell": dataclasses.asdict(cell), "rows": len(rows),
@@ -303,19 +302,28 @@ def run_cell(cell: Cell, out: Path, commit: str) -> dict[str, Any]:
 
 
 def _robot_rows(cell: Cell, source: str, objects: list, categories: list[str], first_seed: int,
-               provenance: tuple[str, str, str]) -> list:
-    """results_raw rows of the cell's policy executed through its robot (grasp mode) on every eval backend."""
+               provenance: tuple[str, str, str], folder: Path) -> list:
+    """results_raw rows of the cell's policy executed through its robot (grasp mode) on every eval backend; with
+    `record`, every trial goes to FOLDER/recordings/<backend>.mcap (flexbench.execution.recording)."""
     from flexbench.baselines import resolve_policy
     from flexbench.evaluation.eval import result_rows
     from flexbench.execution.evaluate import evaluate_with_robot
     from flexbench.execution.executor import ExecConfig
+    from flexbench.execution.recording import RobotRecorder
 
     resolved = resolve_policy(source)
     rows = []
     for backend in cell.eval_backends:
         config = ExecConfig(robot=cell.robot, backend=backend, trials=cell.trials, seed=first_seed,
                             episode_steps=cell.episode_steps, profile=cell.profile)
-        run = evaluate_with_robot(resolved.policy, objects, config, cell.eval_seeds, categories)
+        recording = contextlib.nullcontext()
+        if cell.record:
+            (folder / "recordings").mkdir(exist_ok=True)
+            recording = RobotRecorder(folder / "recordings" / f"{backend}.mcap", cell.robot,
+                                      {"sweep_cell": cell.id, "backend": backend, "cell": dataclasses.asdict(cell)})
+        with recording as recorder:
+            run = evaluate_with_robot(resolved.policy, objects, config, cell.eval_seeds, categories,
+                                      recorder=recorder)
         rows += result_rows(run, resolved.card, resolved.method, backend, cell.test_split, *provenance)
     return rows
 

@@ -11,7 +11,7 @@ from _result_rows import result_row
 from flexbench.cli.main import app
 from flexbench.evaluation.results import write_results
 from flexbench.leaderboard import (PAPER_TABLE_II, TABLE_II_BASELINES, aggregate, build, failure_breakdown,
-                                   robot_transfer_cube, t_quantile_975, table2_markdown)
+                                   robot_transfer_cube, table2_markdown)
 from flexbench.sweep import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +48,8 @@ def grid() -> list:
 
 def test_table2_has_the_paper_column_every_baseline_and_intervals_with_episodes():
     md = table2_markdown(aggregate(grid()))
-    sections = [s for s in md.split("### ") if s]
+    assert md.startswith("Each cell: success over all its episodes")
+    sections = md.split("### ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
         f"Table II: {b}, profile matched, grasp mode grasp" for b in BACKENDS]
     header = sections[0].splitlines()[2]
@@ -58,9 +59,13 @@ def test_table2_has_the_paper_column_every_baseline_and_intervals_with_episodes(
     assert list(lines) == [("panda", "cabinet"), ("panda", "microwave"), ("ur5e", "cabinet"), ("ur5e", "microwave")]
     cells = [c.strip() for c in lines[("ur5e", "microwave")].split("|")[3:-1]]
     assert cells[0] == f"{PAPER_TABLE_II[('ur5e', 'microwave')]:.2f}" == "0.53"
-    # the trained policy executed where it was trained: runs at 0.3 and 0.6, so mean 0.45 with a t interval on 2
-    half = t_quantile_975(1) * 0.15
-    assert cells[1] == f"0.45 [{max(0.0, 0.45 - half):.2f}, {min(1.0, 0.45 + half):.2f}] (n 20)"
+    # the trained policy executed where it was trained: runs at 3/10 and 6/10, so 9 of 20 episodes, whose Wilson
+    # score interval is [0.258, 0.658] (a textbook value: Newcombe 1998's method 3)
+    assert cells[1] == "0.45 [0.26, 0.66] (n 20)"
+    # a baseline with one evaluation seed still has an interval: 1 success in 10 episodes, Wilson [0.018, 0.404]
+    one_seed = [r for r in grid() if r.train_backend != "none" or r.seed == 1]
+    single = table2_markdown(aggregate(one_seed)).split("### ")[1].splitlines()
+    assert single[4].split("|")[5].strip() == "0.10 [0.02, 0.40] (n 10)"
     assert all(c.endswith("(n 20)") for c in cells[2:]) and len(cells) == 5
 
 

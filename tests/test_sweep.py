@@ -13,7 +13,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from mcap.reader import make_reader
+
 from flexbench.cli.main import app
+from flexbench.execution.recording import ROBOT_EPISODE_METADATA
 from flexbench.evaluation.results import RESULTS_FILE, read_results
 from flexbench.runs import git_commit
 from flexbench.sweep import CELL_FILE, Cell, SweepError, check_ray_address, load_sweep, run_sweep
@@ -60,7 +63,7 @@ def test_grid_expands_with_deterministic_ids_and_one_cell_per_baseline(tmp_path)
     ({"eval_backends": ["mujoco", "gazebo"]}, "unknown backend 'gazebo'"),
     ({"trials": "many"}, "trials: expected int"),
     ({"robot": "r2d2"}, "robot: expected none or one of"),
-    ({"robot": "panda", "record": True}, "record: robot cells are not recorded"),
+    ({"method": "td3", "train_profile": "windy"}, "train_profile: profile 'windy'"),
     ({"robot": "panda", "profile": "windy"}, "profile: profile 'windy'"),
 ])
 def test_bad_cells_are_one_line_errors_naming_the_field(tmp_path, cells, message) -> None:
@@ -121,6 +124,19 @@ def test_cells_of_one_training_share_one_training_run(tmp_path) -> None:
     assert [(r.method, r.profile, r.train_profile, r.eval_backend) for r in rows] == [
         ("flex", "matched", "matched", "mujoco"), ("flex", "matched", "matched", "pybullet"),
         ("flex", "randomized", "matched", "mujoco"), ("analytic", "matched", "none", "mujoco")]
+
+
+def test_a_recorded_robot_cell_writes_its_trials_to_mcap_beside_its_rows(tmp_path) -> None:
+    cell = Cell(**{**TINY, "method": "analytic", "robot": "panda", "record": True, "trials": 2})
+    result = run_sweep([cell], tmp_path / "out")
+    assert not result.failed, result.failed
+    (row,) = read_results(result.results)
+    assert (row.robot, row.n_episodes) == ("panda", 2)
+    with open(tmp_path / "out" / "cells" / cell.id / "recordings" / "mujoco.mcap", "rb") as f:
+        metadata = [(m.name, m.metadata) for m in make_reader(f).iter_metadata()]
+    trials = [m for name, m in metadata if name == ROBOT_EPISODE_METADATA]
+    assert len(trials) == 2 and sum(bool(m["failure"]) for m in trials) == row.n_episodes - row.n_success
+    assert any(m.get("sweep_cell") == cell.id and m.get("robot") == "panda" for _, m in metadata)
 
 
 def test_an_interrupted_training_cell_resumes_from_its_checkpoint(tmp_path) -> None:
