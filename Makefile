@@ -3,7 +3,7 @@
 PY := .venv/bin/python
 STAMP := .venv/.installed
 
-.PHONY: setup render-deps test demo clean leaderboard leaderboard-robots leaderboard-robots-tiny
+.PHONY: setup render-deps test demo clean leaderboard leaderboard-force-space leaderboard-robots leaderboard-robots-tiny
 
 # setup also installs the headless rendering libraries (scripts/render_deps.sh: Mesa 25 Vulkan, EGL, OSMesa) when
 # they are missing; it says in one line what to install where it cannot.
@@ -29,13 +29,15 @@ demo: $(STAMP)
 clean:
 	rm -rf .venv runs
 
-# The committed leaderboard: a full run (3 seeds; each backend as the training backend; the axis state frame; trained
-# under matched and randomized physics, evaluated under matched, randomized and native, 4 trials x 3 evaluation
-# seeds per object, with the random, constant and analytic baselines), the native physics table, then the tables
-# from the raw results (about 20 minutes on 2 cores: leaderboards/README.md).
-# `flexbench leaderboard --results leaderboards/raw --out leaderboards` alone regenerates the tables byte for byte
-# from the committed raw results.
-leaderboard: $(STAMP)
+# The committed leaderboards: the force-space run, then the robot grid, then every table from the raw results
+# (budget, measured: leaderboards/README.md). `flexbench leaderboard --results leaderboards/raw --out leaderboards`
+# alone regenerates every table and plot byte for byte from the committed raw results.
+leaderboard: leaderboard-force-space leaderboard-robots
+
+# The force-space run (3 seeds; each backend as the training backend; the axis state frame; trained under matched
+# and randomized physics, evaluated under matched, randomized and native, 4 trials x 3 evaluation seeds per object,
+# with the random, constant and analytic baselines) and the native physics table.
+leaderboard-force-space: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 .venv/bin/flexbench benchmark --train-backends mujoco,sapien,pybullet --frames axis \
 		--seeds 3 --profile matched,randomized,native --trials 4 --eval-seeds 3 --max-train-time 120 --no-record \
 		--out runs/leaderboard
@@ -45,10 +47,10 @@ leaderboard: $(STAMP)
 	.venv/bin/flexbench leaderboard --results leaderboards/raw --out leaderboards
 
 # The robot leaderboards: the grid of leaderboards/robots_sweep.yaml (FLEX trained in force space on each backend,
-# executed by Panda, UR5e and Kinova3 on every backend, with the three baselines) through `flexbench sweep`, which
-# skips done cells and resumes interrupted ones, so an interrupted `make leaderboard-robots` picks up where it
-# stopped. Its rows go to leaderboards/raw/robots/, which `flexbench leaderboard --results leaderboards/raw` reads
-# with the force-space rows. Cost (measured and extrapolated): leaderboards/README.md. WORKERS: pool CPUs.
+# executed by Panda, UR5e and Kinova3 on every backend under every profile, with the three baselines) through
+# `flexbench sweep`, which skips done cells and resumes interrupted ones, so an interrupted `make
+# leaderboard-robots` picks up where it stopped. Its rows go to leaderboards/raw/robots/, which `flexbench
+# leaderboard --results leaderboards/raw` reads with the force-space rows. WORKERS: pool CPUs.
 WORKERS ?= 2
 leaderboard-robots: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 .venv/bin/flexbench sweep leaderboards/robots_sweep.yaml --workers $(WORKERS)
