@@ -465,14 +465,16 @@ def plot_leaderboard(rows: Sequence[LeaderboardRow], path: Path) -> None:
 
 
 def build(results: Sequence[Path], out: Path) -> list[LeaderboardRow]:
-    """Read raw results, write leaderboard.csv/.md/.png and the force-space transfer_matrix.md/.png to `out`, and
-    the robot tables and plots (build_robot_tables) when robot rows are present."""
+    """Read raw results, write leaderboard.csv (every row) and the force-space leaderboard.md/.png and
+    transfer_matrix.md/.png to `out`, and the robot tables and plots (build_robot_tables) when robot rows are
+    present (robot rows have their own tables: Table II, the cube, the failure breakdown)."""
     raw = read_raw(results)
     rows = aggregate(raw)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "leaderboard.csv")
-    (out / "leaderboard.md").write_text(to_markdown(rows), encoding="utf-8")
-    plot_leaderboard(rows, out / "leaderboard.png")
+    force_space = [r for r in rows if r.robot == NO_ROBOT]
+    (out / "leaderboard.md").write_text(to_markdown(force_space), encoding="utf-8")
+    plot_leaderboard(force_space, out / "leaderboard.png")
     matrices = transfer_matrices([r for r in raw if r.robot == NO_ROBOT])
     if matrices:
         (out / "transfer_matrix.md").write_text(matrices_markdown(matrices), encoding="utf-8")

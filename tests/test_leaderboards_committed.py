@@ -48,3 +48,29 @@ def test_readme_shows_the_committed_native_physics_table():
     table = (ROOT / "native_physics.md").read_text(encoding="utf-8")
     assert table in readme
     assert {line.split("|")[1].strip() for line in table.splitlines()[2:]} == {"mujoco", "sapien", "pybullet"}
+
+
+def test_committed_robot_results_cover_table_ii_and_the_transfer_cube():
+    with open(ROOT / "raw" / "robots" / "results_raw.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    backends, robots = {"mujoco", "sapien", "pybullet"}, {"panda", "ur5e", "kinova3"}
+    table2 = {(rb, cat, b, p) for rb in robots for cat in ("cabinet", "trashcan", "microwave", "dishwasher")
+              for b in backends for p in ("matched", "randomized", "native")}
+    for method in ("flex", "random", "constant", "analytic"):
+        own = [r for r in rows if r["method"] == method and r["train_backend"] in (r["eval_backend"], "none")]
+        assert {(r["robot"], r["object_category"], r["eval_backend"], r["profile"]) for r in own} == table2, method
+    cube = [r for r in rows if r["method"] == "flex" and r["profile"] == "matched"]
+    runs: dict = {}
+    for r in cube:
+        runs.setdefault((r["train_backend"], r["eval_backend"], r["robot"], r["joint_type"]), set()).add(r["run_id"])
+    assert set(runs) == {(a, b, rb, j) for a in backends for b in backends for rb in robots
+                         for j in ("prismatic", "revolute")}
+    assert all(len(ids) == 3 for ids in runs.values()), "every cube cell: 3 training runs"
+
+
+def test_readme_shows_the_committed_robot_tables():
+    readme = (ROOT.parent / "README.md").read_text(encoding="utf-8")
+    table2 = (ROOT / "robot_table2.md").read_text(encoding="utf-8")
+    matched = [s for s in table2.split("### ") if ", profile matched, grasp mode grasp" in s]
+    assert len(matched) == 3 and all(s.strip() in readme for s in matched)
+    assert "robot_transfer_cube_panda_grasp.png" in readme and "robot_failures.png" in readme
