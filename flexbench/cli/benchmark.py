@@ -32,7 +32,6 @@ def benchmark(
 
     Exit codes: 0 done, 2 bad input, 130 interrupted (re-run to resume)."""
     import dataclasses
-    import signal
     import time
 
     from rich.console import Console
@@ -41,6 +40,7 @@ def benchmark(
     from rich.table import Table
 
     from flexbench.backends import BackendError, available_backends
+    from flexbench.learn import interrupt
     from flexbench.leaderboard import aggregate, read_raw, to_markdown
     from flexbench.pipeline import PipelineConfig, episodes_total, run_pipeline
     from flexbench.profiles import PROFILE_NAMES
@@ -76,7 +76,7 @@ def benchmark(
                                  max_train_time_s=max_train_time or config.max_train_time_s,
                                  max_train_steps=max_train_steps or config.max_train_steps)
     console = Console()
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a `kill` checkpoints the training run like Ctrl-C
+    interrupt.install()  # Ctrl-C and `kill` checkpoint the training run (flexbench.learn.interrupt)
     t0 = time.perf_counter()
     try:
         test_joints = [e.joint_type for e in load_split(config.manifest, config.test_split)]
@@ -93,6 +93,8 @@ def benchmark(
 
             ev = progress.add_task("evaluate on every backend", total=episodes_total(config, test_joints), info="")
             trained, rows = run_pipeline(config, out, on_train=on_train, on_episodes=lambda n: progress.advance(ev, n))
+            if interrupt.requested.is_set():  # a Ctrl-C during evaluation whose KeyboardInterrupt was swallowed
+                raise KeyboardInterrupt
     except KeyboardInterrupt:
         typer.echo(f"interrupted: training state checkpointed in {out}/train; re-run the same command to resume", err=True)
         raise typer.Exit(130) from None

@@ -127,11 +127,10 @@ def train(
 
     Exit codes: 0 the run finished (converged or at its limit; see the printed status), 2 bad input, 130 interrupted
     (the state was checkpointed: continue with --resume)."""
-    import signal
-
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from flexbench.learn import interrupt
     from flexbench.learn.train import Trainer
 
     console = Console(stderr=True)
@@ -143,7 +142,7 @@ def train(
                      profile=profile_id(profile) if profile is not None else None)
     config = build_config(read_config_file(config_file) if config_file else {}, list(ctx.args), shortcuts)
     require_backend(config.backend)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a `kill` checkpoints like Ctrl-C
+    interrupt.install()  # Ctrl-C and `kill` checkpoint the training run (flexbench.learn.interrupt)
     progress = Progress(
         TextColumn("[bold]{task.description}"), BarColumn(bar_width=20), TextColumn("{task.completed:>9,.0f} steps"),
         TextColumn("{task.fields[rate]:>6,.0f}/s  chi {task.fields[chi]:.3f}  success {task.fields[success]:.2f}"

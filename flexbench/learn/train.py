@@ -21,6 +21,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 import torch
 
+from flexbench.learn import interrupt
 from flexbench.envs.force_space import ACTION_DIM, STATE_DIM, EnvConfig, ForceSpaceEnv
 from flexbench.learn.curriculum import (FULL_YAW, RANDOMIZED_PRISMATIC_STAGES, RANDOMIZED_PRISMATIC_STRENGTHS,
                                         RANDOMIZED_REVOLUTE_STRENGTHS, REVOLUTE_STAGES, Curriculum, CurriculumConfig)
@@ -287,6 +288,8 @@ class Trainer:
         return self.wall_offset + time.perf_counter() - self.t0
 
     def should_stop(self) -> bool:
+        if interrupt.requested.is_set():  # a Ctrl-C whose KeyboardInterrupt a destructor swallowed
+            raise KeyboardInterrupt
         cfg = self.config
         if self.curriculum.converged and cfg.stop_on_convergence:
             self.status = CONVERGED
