@@ -168,7 +168,9 @@ def wilson(successes: int, n: int) -> Estimate:
     on, inside [0, 1]; std NaN); all NaN when n is 0."""
     if n <= 0:
         return Estimate(*(float("nan"),) * 4)
-    z, p = 1.959963984540054, successes / n
+    from scipy.stats import norm
+
+    z, p = float(norm.ppf(0.975)), successes / n
     centre, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     scale = 1 + z * z / n
     return Estimate(p, float("nan"), max(0.0, (centre - half) / scale), min(1.0, (centre + half) / scale))

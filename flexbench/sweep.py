@@ -4,13 +4,14 @@ on Ray, resumable, merged into one results_raw.csv.
 
 SWEEP.yaml holds `cells:`, a mapping of Cell fields, each one value or a list of values (a grid axis; the grid is
 their product), or a list of such grids (their cells in turn), and optionally `out:` (the sweep folder, relative
-to the file). `eval_backends` is a list of
-backends (one value: every cell evaluates on all of them) or a list of such lists (an axis). A method is `td3` or `ppo` (trained, then
+to the file). `eval_backends` is a list of backends (one value: every cell evaluates on all of them) or a list of
+such lists (an axis). A method is `td3` or `ppo` (trained, then
 evaluated) or a baseline policy (`analytic`, `random`, `constant`, `module:callable`: evaluated only, so its
 `train_backend` is `none` and cells that differ only there are one cell). `robot` is `none` (force space) or a
 robot of flexbench.robots.ROBOTS, whose cells are evaluated through the robot executor (flexbench.execution,
-grasp mode, the cell's profile; `record` writes the robot episodes, flexbench.execution.recording). `train_profile` is the physics a trained method learns under (empty:
-the cell's `profile`), so a policy trained under matched physics can be executed under another. For example:
+grasp mode, the cell's profile; `record` writes the robot episodes, flexbench.execution.recording).
+`train_profile` is the physics a trained method learns under (empty: the cell's `profile`), so a policy trained
+under matched physics can be executed under another. For example:
 
     out: runs/study
     cells:
@@ -24,9 +25,9 @@ the cell's `profile`), so a policy trained under matched physics can be executed
 Each cell has a deterministic id (readable fields and a hash of every field) and writes OUT/cells/<id>/: its
 results_raw.csv and cell.json, written last. A trained cell's training run (run card, policy, checkpoints) is
 OUT/training/<training id>/, shared by every cell with the same training fields (Cell.training: the same policy
-executed by three robots or under three profiles is trained once). A re-run
-skips every cell whose cell.json says done, resumes an interrupted training run from its checkpoint, and merges
-every done cell's rows into OUT/results_raw.csv (in grid order). A failed attempt is retried once; what still
+executed by three robots or under three profiles is trained once). A re-run skips every cell whose cell.json
+says done, resumes an interrupted training run from its checkpoint, and merges every done cell's rows into
+OUT/results_raw.csv (in grid order). A failed attempt is retried once; what still
 fails is listed in a failure table and the other cells finish.
 
 Workers: a local pool runs each attempt in a fresh process (a crash, even of a simulator, fails only its cell),
