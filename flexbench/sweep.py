@@ -310,19 +310,13 @@ def _robot_rows(cell: Cell, source: str, objects: list, categories: list[str], f
     from flexbench.evaluation.eval import result_rows
     from flexbench.execution.evaluate import evaluate_with_robot
     from flexbench.execution.executor import ExecConfig
-    from flexbench.execution.recording import RobotRecorder
 
     resolved = resolve_policy(source)
     rows = []
     for backend in cell.eval_backends:
         config = ExecConfig(robot=cell.robot, backend=backend, trials=cell.trials, seed=first_seed,
                             episode_steps=cell.episode_steps, profile=cell.profile)
-        recording = contextlib.nullcontext()
-        if cell.record:
-            (folder / "recordings").mkdir(exist_ok=True)
-            recording = RobotRecorder(folder / "recordings" / f"{backend}.mcap", cell.robot,
-                                      {"sweep_cell": cell.id, "backend": backend, "cell": dataclasses.asdict(cell)})
-        with recording as recorder:
+        with _recorder_for(cell, folder)(backend) if cell.record else contextlib.nullcontext() as recorder:
             run = evaluate_with_robot(resolved.policy, objects, config, cell.eval_seeds, categories,
                                       recorder=recorder)
         rows += result_rows(run, resolved.card, resolved.method, backend, cell.test_split, *provenance)
@@ -330,12 +324,19 @@ def _robot_rows(cell: Cell, source: str, objects: list, categories: list[str], f
 
 
 def _recorder_for(cell: Cell, folder: Path) -> Callable[[str], Any]:
+    """backend -> the recorder of the cell's episodes there, FOLDER/recordings/<backend>.mcap: force-space episodes
+    (McapRecorder) or robot trials (RobotRecorder)."""
     def recorder(backend: str) -> Any:
+        (folder / "recordings").mkdir(exist_ok=True)
+        path = folder / "recordings" / f"{backend}.mcap"
+        meta = {"sweep_cell": cell.id, "backend": backend, "cell": dataclasses.asdict(cell)}
+        if cell.robot != "none":
+            from flexbench.execution.recording import RobotRecorder
+
+            return RobotRecorder(path, cell.robot, meta)
         from flexbench.recording import McapRecorder
 
-        (folder / "recordings").mkdir(exist_ok=True)
-        return McapRecorder(folder / "recordings" / f"{backend}.mcap",
-                            run_meta={"sweep_cell": cell.id, "backend": backend, "cell": dataclasses.asdict(cell)})
+        return McapRecorder(path, run_meta=meta)
     return recorder
 
 
