@@ -8,24 +8,30 @@ together) runs segments of one episode per slot without a recorder, with a recor
 env's own share of recording: building the rows it passes) and with one McapRecorder (its default writer
 process), cycling the three for `--rounds` rounds, so that all three see the same load from the rest of the
 machine; the overhead is the median of the per-round ratios (a shared machine's speed drifts by tens of percent
-within a minute). Each round runs `--block` consecutive segments of each kind, as a long recording does (the
-writer encodes one batch while the env steps the next); a recorded block's time runs until the writer has
-written every episode of it (`sync`), so none of its work spills into the next block (a plain segment that
-followed a recorded one paid for the writer's last batch: that made MuJoCo's overhead read low). Prints slot-steps/s, the recording overhead in wall time (target <= 10 % of step time) and the
-env's share of it, the CPU time of the recording process (plain and recorded segments) and of its writer process
-per 1000 slot-steps, the recorder's own wall cost per slot-step (the same rows replayed into a recorder with no
-env, in 200-step and in 10-step episodes), MB written per 1000 slot-steps, and the time and ratio of zstd at
-level 1 against the level the writer uses. Exit code 0 when every overhead is within the target, 1 otherwise, 2 on
-bad input.
+within a minute). Each round runs a block of consecutive segments of each kind, as a long recording does (the
+writer encodes one batch while the env steps the next): at least `--block` segments and at least
+`--block-seconds` of stepping, so that the writer's lag when a block ends (its work on the block's last batch,
+which a long recording pays once, at close) weighs on a block as it would on a recording of that length. A recorded
+block's time runs until the writer has written every episode of it (`sync`), so none of its work spills into the
+next block (a plain segment that followed a recorded one paid for the writer's last batch: that made MuJoCo's
+overhead read low), and the file's close is shared out over the recorded segments. Prints slot-steps/s, the
+recording overhead in wall time (target <= 10 % of step time) and the env's share of it, the CPU time of the
+recording process (plain and recorded segments) and of its writer process per slot-step, the writer's lag
+at a block's end and the per-file costs a recording pays once (opening: the writer process's start; closing), the
+recorder's own wall cost per slot-step (the same rows replayed into a recorder with no env, in 200-step and in
+10-step episodes), MB written per 1000 slot-steps, and the time and ratio of zstd at level 1 against the level the
+writer uses. Exit code 0 when every overhead is within the target, 1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -67,14 +73,28 @@ class RowCapture(NullRecorder):
         self.rows.append(StepRecord(**{name: np.array(value) for name, value in vars(rows).items()}))
 
 
-def interleaved(env: ForceSpaceEnv, rounds: int, block: int, seed: int, recorder: McapRecorder
-                ) -> tuple[dict, dict, list]:
-    """Wall seconds per segment, each segment one whole episode in every slot (all slots end together), cycling
-    blocks of `block` plain -> NullRecorder -> McapRecorder segments `rounds` times so that the three see the same
-    machine load; a recorded block lasts until the writer has written its episodes, and the file's close
-    (remaining viewer batch, summary, the writer process's exit) is shared out over the recorded segments.
-    Also the CPU seconds of this process per kind and of the writer process (`writer`, all rounds), and the rows
-    of one extra, untimed segment, for `replay`."""
+@dataclass
+class Interleaved:
+    """What `interleaved` measured: seconds per segment of each kind (one per round), CPU seconds per kind and of
+    the writer process, the segments per block, the writer's lag at each recorded block's end (s), the recorder's
+    open and close (s), and the rows of one untimed segment, for `replay`."""
+
+    times: dict[str, list[float]]
+    cpu: dict[str, float]
+    block: int
+    lag: list[float]
+    open_s: float
+    close_s: float
+    rows: list[StepRecord]
+
+
+def interleaved(env: ForceSpaceEnv, rounds: int, block: int, block_seconds: float, seed: int, path: Path,
+                viewer_every: int) -> Interleaved:
+    """Cycle blocks of plain -> NullRecorder -> McapRecorder segments (each one whole episode in every slot, all
+    slots ending together) `rounds` times so that the three see the same machine load. A block is at least `block`
+    segments and `block_seconds` of plain stepping (timed on one untimed segment first); a recorded block lasts
+    until the writer has written its episodes, and the file's close (remaining viewer batch, summary, the writer
+    process's exit) is shared out over the recorded segments."""
     policy = RandomPolicy(env.config.max_force, rng=np.random.default_rng(seed))
     everyone = np.ones(env.num_envs, dtype=bool)
 
@@ -92,30 +112,37 @@ def interleaved(env: ForceSpaceEnv, rounds: int, block: int, seed: int, recorder
         for _ in range(count):
             episode()
         if sink is recorder:
+            synced = time.perf_counter()
             recorder.sync()
+            lag.append(time.perf_counter() - synced)
         cpu[kind] += time.process_time() - cpu_start
         return (time.perf_counter() - start) / count
 
     env.recorder = None
     env.reset(seed=seed)
-    sinks = {"plain": None, "null": NullRecorder(), "mcap": recorder}
-    cpu = {kind: 0.0 for kind in [*sinks, "capture", "writer"]}
+    cpu: dict[str, float] = {kind: 0.0 for kind in ("plain", "null", "mcap", "capture", "writer")}
+    lag: list[float] = []
+    recorder: McapRecorder | None = None
     capture = RowCapture()
-    segment(capture, "capture")
-    times: dict[str, list[float]] = {kind: [] for kind in sinks}
+    block = max(block, math.ceil(block_seconds / segment(capture, "capture")))
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    recorder = McapRecorder(path, {}, viewer_every=viewer_every)  # starts the writer process
+    open_s = time.perf_counter() - start
+    sinks = {"plain": None, "null": NullRecorder(), "mcap": recorder}
+    times: dict[str, list[float]] = {kind: [] for kind in sinks}
     for _ in range(rounds):
         for kind, sink in sinks.items():
             times[kind].append(segment(sink, kind, block))
     env.recorder = None
     start, cpu_start = time.perf_counter(), time.process_time()
     recorder.close()  # reaps the writer process: its CPU time shows in RUSAGE_CHILDREN
-    share = (time.perf_counter() - start) / (rounds * block)
+    close_s = time.perf_counter() - start
     cpu["mcap"] += time.process_time() - cpu_start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu["writer"] = after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime
-    times["mcap"] = [t + share for t in times["mcap"]]
-    return times, cpu, capture.rows
+    times["mcap"] = [t + close_s / (rounds * block) for t in times["mcap"]]
+    return Interleaved(times, cpu, block, lag, open_s, close_s, capture.rows)
 
 
 def replay(rows: list, num_envs: int, path: Path, viewer_every: int, episode_steps: int) -> float:
@@ -165,11 +192,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--backends", default="mujoco,sapien,pybullet")
     parser.add_argument("--num-envs", type=int, default=24)
-    parser.add_argument("--rounds", type=int, default=15)
-    parser.add_argument("--block", type=int, default=4, help="consecutive segments of each kind per round")
+    parser.add_argument("--rounds", type=int, default=8)
+    parser.add_argument("--block", type=int, default=4, help="at least this many consecutive segments of each kind "
+                                                             "per round")
+    parser.add_argument("--block-seconds", type=float, default=2.0,
+                        help="... and at least this many seconds of plain stepping per block")
     parser.add_argument("--viewer-every", type=int, default=VIEWER_EVERY)
     args = parser.parse_args()
-    console = Console(width=150)
+    console = Console(width=170)
     try:
         objects = [o for o in load_split_objects("default", "test") if o.joint_type == "prismatic"]
         for name in args.backends.split(","):
@@ -177,11 +207,12 @@ def main() -> int:
     except (BackendError, SplitError) as exc:
         console.print(f"[red]{exc}")
         return 2
-    table = Table("backend", "slots", "steps/s plain", "steps/s recording", "overhead", "of which env calls",
-                  "CPU s/1000 steps plain", "recording", "writer process", "recorder us/step (200-step ep.)",
-                  "(10-step ep.)", "MB / 1000 steps",
-                  title=f"recording cost (viewer_every={args.viewer_every}; medians of {args.rounds} interleaved blocks of {args.block} "
-                        f"200-step episodes)")
+    table = Table("backend", "slots", "block", "steps/s plain", "steps/s recording", "overhead", "of which env calls",
+                  "CPU us/step plain", "recording", "writer process", "writer lag at block end ms",
+                  "per file: open ms", "close ms", "recorder us/step (200-step ep.)", "(10-step ep.)",
+                  "MB / 1000 steps",
+                  title=f"recording cost (viewer_every={args.viewer_every}; medians of {args.rounds} interleaved blocks "
+                        f"of 200-step episodes)")
     worst = 0.0
     levels = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -191,12 +222,12 @@ def main() -> int:
             env = ForceSpaceEnv(objects, config, name, slot_objects=slots, seed=0)
             path = Path(tmp) / f"{name}.mcap"
             try:
-                times, cpu, rows = interleaved(env, args.rounds, args.block, 0,
-                                               McapRecorder(path, {}, viewer_every=args.viewer_every))
+                run = interleaved(env, args.rounds, args.block, args.block_seconds, 0, path, args.viewer_every)
             finally:
                 env.close()
+            rows, cpu = run.rows, run.cpu
             slot_steps = len(rows) * args.num_envs  # per segment
-            plain, null, recorded = (np.array(times[k]) for k in ("plain", "null", "mcap"))
+            plain, null, recorded = (np.array(run.times[k]) for k in ("plain", "null", "mcap"))
             alone = {length: min(replay(rows, args.num_envs, Path(tmp) / "replay.mcap", args.viewer_every, length)
                                  for _ in range(5)) / slot_steps for length in (200, 10)}
             if not levels:
@@ -204,14 +235,15 @@ def main() -> int:
                 levels = compression(Path(tmp) / "levels.mcap", (1, COMPRESSION_LEVEL), slot_steps)
             overhead = float(np.median(recorded / plain)) - 1.0
             worst = max(worst, overhead)
-            per_1000 = 1000 / (args.rounds * args.block * slot_steps)
-            table.add_row(name, str(args.num_envs), f"{slot_steps / np.median(plain):,.0f}",
+            recorded_steps = args.rounds * run.block * slot_steps
+            per_step = 1e6 / recorded_steps
+            table.add_row(name, str(args.num_envs), str(run.block), f"{slot_steps / np.median(plain):,.0f}",
                           f"{slot_steps / np.median(recorded):,.0f}", f"{overhead:+.1%}",
-                          f"{float(np.median(null / plain)) - 1.0:+.1%}", f"{cpu['plain'] * per_1000:.3f}",
-                          f"{cpu['mcap'] * per_1000:.3f}", f"{cpu['writer'] * per_1000:.3f}",
-                          f"{alone[200] * 1e6:.2f}",
-                          f"{alone[10] * 1e6:.2f}",
-                          f"{path.stat().st_size / 2**20 / (args.rounds * args.block * slot_steps) * 1000:.3f}")
+                          f"{float(np.median(null / plain)) - 1.0:+.1%}", f"{cpu['plain'] * per_step:.2f}",
+                          f"{cpu['mcap'] * per_step:.2f}", f"{cpu['writer'] * per_step:.2f}",
+                          f"{np.median(run.lag) * 1e3:.1f}", f"{run.open_s * 1e3:.0f}", f"{run.close_s * 1e3:.0f}",
+                          f"{alone[200] * 1e6:.2f}", f"{alone[10] * 1e6:.2f}",
+                          f"{path.stat().st_size / 2**20 / recorded_steps * 1000:.3f}")
     console.print(table)
     for level, seconds, ratio in levels:
         console.print(f"zstd level {level:>2}: {seconds * 1e6:.2f} us per step to compress, {ratio:.3f} of the bytes")

@@ -19,17 +19,20 @@ from flexbench.recording.validate import validate
 V1_RECORDING = Path(__file__).parent / "data" / "recording_step_v1.mcap"  # written by flexbench's v1 recorder
 
 
-@pytest.fixture(scope="module")
-def grid_recording(tmp_path_factory) -> tuple[Path, list]:
-    """Four slots of two objects each on MuJoCo: eight instances on the scene grid, several metres apart."""
+@pytest.fixture(scope="module", params=["two objects a slot", "one object a slot"])
+def grid_recording(tmp_path_factory, request) -> tuple[Path, list]:
+    """Four slots on MuJoCo, of two objects each (eight instances on the scene grid, several metres apart: the env
+    gathers each slot's active instance) or of one each (slot s is instance s: the env passes the backend's reads
+    as they are)."""
     from flexbench.envs.force_space import EnvConfig, ForceSpaceEnv
     from flexbench.learn.policy import AnalyticPolicy
     from flexbench.objects.splits import load_split_objects
 
     objects = [o for o in load_split_objects("default", "test") if o.joint_type == "prismatic"][:2]
     path = tmp_path_factory.mktemp("frame") / "grid.mcap"
+    slots = None if request.param == "two objects a slot" else [[0], [1], [0], [1]]
     env = ForceSpaceEnv(objects, EnvConfig(joint="prismatic", num_envs=4, episode_steps=8, frame="world"), "mujoco",
-                        seed=3)
+                        slot_objects=slots, seed=3)
     try:
         with McapRecorder(path, {"test": "frame"}, viewer_every=2) as recorder:
             env.recorder = recorder

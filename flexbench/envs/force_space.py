@@ -181,6 +181,7 @@ class ForceSpaceEnv:
         counts = np.array([len(s) for s in slot_objects], dtype=np.int64)
         self.slot_count = counts
         self.slot_start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self._one_instance_per_slot = bool((counts == 1).all())  # then slot s is instance s for good
         self.num_instances = len(self.inst_obj)
         self.inst_pos = self._grid_positions(self.num_instances)
         if not isinstance(backend, str):
@@ -452,10 +453,14 @@ class ForceSpaceEnv:
         rec.state, rec.force, rec.reward, rec.q = self.world_state, self.force, self.reward, self.q
         rec.success, rec.active = self.success, self.running
         np.subtract(self.p, self._record_origin[:, :3], out=rec.point)
-        backend.joint_velocities().take(self.active, out=rec.qd)  # the method: a third of np.take's call cost
-        backend.link_poses().take(self.active, axis=0, out=rec.link_pose)
-        rec.link_pose -= self._record_origin  # the position moves; the zeros leave the rotation as it is
-        return rec
+        if self._one_instance_per_slot:  # no gather: the recorder copies the backend's buffer itself
+            rec.qd = backend.joint_velocities()
+            np.subtract(backend.link_poses(), self._record_origin, out=rec.link_pose)
+        else:
+            backend.joint_velocities().take(self.active, out=rec.qd)  # the method: a third of np.take's call cost
+            backend.link_poses().take(self.active, axis=0, out=rec.link_pose)
+            rec.link_pose -= self._record_origin
+        return rec  # the origin moves the position; its zeros leave the rotation as it is
 
     # ---- misc -----------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
