@@ -98,6 +98,7 @@ class LeaderboardRow:
     open_fraction_ci95_lo: float
     open_fraction_ci95_hi: float
     fail_timeout: int
+    fail_no_reachable_grasp: int
     fail_grasp_lost: int
     fail_wrong_joint_type: int
     fail_sim_error: int
@@ -573,6 +574,7 @@ class FailureRow:
     n_episodes: int
     n_success: int
     fail_timeout: int
+    fail_no_reachable_grasp: int
     fail_grasp_lost: int
     fail_wrong_joint_type: int
     fail_sim_error: int

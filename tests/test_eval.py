@@ -36,7 +36,7 @@ def test_analytic_policy_succeeds_everywhere_and_rows_follow_the_schema(tmp_path
     back = read_results(path)
     assert back == rows
     header = path.read_text().splitlines()[0].split(",")
-    assert tuple(header) == COLUMNS and header[0] == "schema_version" and back[0].schema_version == 2
+    assert tuple(header) == COLUMNS and header[0] == "schema_version" and back[0].schema_version == 3
     r = back[0]
     assert (r.method, r.robot, r.eval_backend, r.n_episodes, r.seed) == ("analytic", "none", "fake", 4, 0)
     assert (r.profile, r.profile_version, r.train_profile, r.grasp_mode, r.n_success) == ("matched", 1, "none", "none", 4)

@@ -154,7 +154,7 @@ def test_cli_robot_eval_writes_rows_with_robot_and_grasp_mode(tmp_path):
     assert result.exit_code == 0, result.output
     (row,) = read_results(tmp_path / "results_raw.csv")
     assert (row.robot, row.grasp_mode, row.object_id, row.n_episodes) == ("panda", "grasp", "cabinet_s1_000", 1)
-    assert row.n_success + row.fail_timeout + row.fail_grasp_lost + row.fail_wrong_joint_type + row.fail_sim_error == 1
+    assert row.n_success + sum(getattr(row, f"fail_{reason}") for reason in FAILURE_REASONS) == 1
 
 
 @pytest.mark.parametrize("backend", ["mujoco", "pybullet", "sapien"])

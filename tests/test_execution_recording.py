@@ -92,7 +92,7 @@ def test_every_message_decodes_and_the_arm_has_its_frames(recording):
     robot_records = [m for name, m in metadata if name == ROBOT_EPISODE_METADATA]
     assert [r["failure"] for r in robot_records] == batch.failures
     closed = [int(r["gripper_closed_step"]) for r in robot_records]  # -1: the trial with no grasp never closed
-    assert closed == [CONFIG.approach_steps if not f.startswith("grasp_lost: no grasp") else -1 for f in batch.failures]
+    assert closed == [CONFIG.approach_steps if not f.startswith("no_reachable_grasp: no grasp") else -1 for f in batch.failures]
     assert len([m for name, m in metadata if name == EPISODE_METADATA]) == 2
     assert np.abs(np.array(forces)).max() > 0  # the policy's commanded forces are on the robot messages
 

@@ -70,6 +70,6 @@ def test_bad_settings_are_one_line_errors(objects) -> None:
 def test_a_reset_whose_grasps_all_fail_says_why(objects) -> None:
     """Yaws that turn the handle away from the arm: no grasp passes IK in any of the redrawn scenes."""
     env = _make("pybullet", objects=objects, yaw_range=(2.9, 3.0), max_resets=2)
-    with pytest.raises(RobotResetError, match="2 robot scene.*grasp_lost"):
+    with pytest.raises(RobotResetError, match="2 robot scene.*no_reachable_grasp: no grasp proposal passed IK"):
         env.reset(seed=0)
     env.close()

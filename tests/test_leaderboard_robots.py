@@ -28,7 +28,8 @@ def robot_row(robot="panda", train="mujoco", ev="mujoco", run=0, success=0.5, n=
                       robot=robot, grasp_mode="grasp", object_category=cat, object_id=f"{cat}_0",
                       joint_type="revolute" if cat in ("microwave", "dishwasher") else "prismatic",
                       seed=0 if trained else run, n_episodes=n, success_rate=success,
-                      **{"fail_timeout": 0, "fail_grasp_lost": 0, "fail_wrong_joint_type": 0, "fail_sim_error": 0}
+                      **{"fail_timeout": 0, "fail_no_reachable_grasp": 0, "fail_grasp_lost": 0, "fail_wrong_joint_type": 0,
+                         "fail_sim_error": 0}
                       | failures, **extra)
 
 

@@ -14,7 +14,7 @@ from flexbench.baselines import ConstantPolicy, RandomPolicy, resolve_policy
 from flexbench.cli.main import app
 from flexbench.envs.force_space import EnvConfig, EnvConfigError, ForceSpaceEnv
 from flexbench.evaluation.eval import EvalConfig, evaluate_policy, result_rows
-from flexbench.evaluation.results import COLUMNS, COLUMNS_V1, ResultsError, format_value, read_results, write_results
+from flexbench.evaluation.results import COLUMNS, COLUMNS_V1, COLUMNS_V2, ResultsError, format_value, read_results, write_results
 from flexbench.learn.policy import AnalyticPolicy, PolicyError
 from flexbench.objects.splits import load_split_objects
 from flexbench.runs import read_card
@@ -171,24 +171,38 @@ def test_metrics_measure_what_they_claim():
     assert math.isnan(row.steps_to_open_success_mean)
 
 
-def test_results_schema_v2_v1_upgrade_and_unknown_versions(tmp_path):
+def test_results_schema_v3_v2_v1_upgrades_and_unknown_versions(tmp_path):
     run = evaluate_policy(ConstantPolicy(direction=(0.0, 0.0, 1.0)), [make_drawer()],
                           EvalConfig(backend=fake_backend(), trials=2, seeds=1, episode_steps=5))
     path = write_results(tmp_path / "results_raw.csv", result_rows(run, None, "constant", "fake", "t", "hw", "0", "c"))
     header, line = path.read_text().splitlines()
     assert tuple(header.split(",")) == COLUMNS
     assert line.split(",")[COLUMNS.index("steps_to_open_success_mean")] == ""  # does not apply: empty
-    assert read_results(path)[0].schema_version == 2
+    assert read_results(path)[0].schema_version == 3
     v1 = tmp_path / "v1.csv"
     v1.write_text(",".join(COLUMNS_V1) + "\n1,r,d,flex,td3,mujoco,sapien,none,7310,microwave,revolute,test,0,10,0.7,"
                   "1.0,50.0,100,10.0,24,hw,0.1.0,abc,sapien 3,h\n")
     old = read_results(v1)[0]
     assert (old.schema_version, old.profile, old.n_success, old.fail_timeout) == (1, "matched", 7, 3)
     assert math.isnan(old.chi_mean)
-    v3 = tmp_path / "v3.csv"
-    v3.write_text(header.replace("chi_mean", "chi_median") + "\n" + line.replace("2,", "3,", 1) + "\n")
-    with pytest.raises(ResultsError, match=r"v3.csv:1: results schema v3 is not readable by this flexbench"):
-        read_results(v3)
+    # v2 had no no_reachable_grasp column (it counted those trials as grasp_lost): read as 0, the version kept
+    values = dict(zip(COLUMNS, line.split(",")))
+    v2 = tmp_path / "v2.csv"
+    v2.write_text(",".join(COLUMNS_V2) + "\n" + ",".join({**values, "schema_version": "2", "run_id": "v2-run",
+                                                            "fail_grasp_lost": "2", "fail_timeout": "0"}[c] for c in COLUMNS_V2) + "\n")
+    upgraded = read_results(v2)[0]
+    assert (upgraded.schema_version, upgraded.fail_no_reachable_grasp, upgraded.fail_grasp_lost) == (2, 0, 2)
+    # merged into a v3 file, the old rows keep their versions and read back as they were
+    merged = write_results(path, [old, upgraded])
+    assert {r.schema_version for r in read_results(merged)} == {1, 2, 3}
+    v4 = tmp_path / "v4.csv"
+    v4.write_text(header.replace("chi_mean", "chi_median") + "\n" + line.replace("3,", "4,", 1) + "\n")
+    with pytest.raises(ResultsError, match=r"v4.csv:1: results schema v4 is not readable by this flexbench"):
+        read_results(v4)
+    newer = tmp_path / "newer_row.csv"
+    newer.write_text(header + "\n" + line.replace("3,", "4,", 1) + "\n")
+    with pytest.raises(ResultsError, match=r"newer_row.csv:2: field 'schema_version': 4 under a v3 header"):
+        read_results(newer)
 
 
 def test_eval_cli_profile_and_baseline(tmp_path):

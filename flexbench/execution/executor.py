@@ -11,8 +11,8 @@ reads `grasp+open0.4`). `yaw_range` narrows the yaw draw (a study of one orienta
 
 Phases (control steps at 20 Hz, 25 OSC substeps each):
 1. grasp: proposals from the handle (flexbench.execution.grasp), the first whose pre-grasp (PRE_GRASP m back
-   along the approach) and grasp poses both pass IK; none: `grasp_lost: no grasp proposal passed IK`. Among those,
-   the first whose grasp, carried by the link, stays within IK to `success_fraction` open clear of the joint limits
+   along the approach) and grasp poses both pass IK; none: `no_reachable_grasp: no grasp proposal passed IK`. Among
+   those, the first whose grasp, carried by the link, stays within IK to `success_fraction` open clear of the joint limits
    (flexbench.execution.path) is taken instead where one exists, with its pre-grasp on that path's elbow branch.
    The arm is set at the pre-grasp configuration (no transit planning), approaches in a straight line
    (`approach_steps`), closes the gripper (`close_steps`); the grasp holds when the driven joints stopped short of fully closed (something is
@@ -90,9 +90,9 @@ MAX_HINGE_RADIUS = 1.0
 # probe's millimetre sideways presses made the BIC prefer such a pinned circle on noise-free paths (MuJoCo).
 RADIUS_AT_BOUND = 0.99
 IDLE_STATE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # what a finished trial shows the policy: valid for either joint type
-# Failure reasons are "column: detail"; the results schema counts the part before ":" (grasp_lost, wrong_joint_type,
-# sim_error, timeout), so a trial with no reachable grasp is counted under grasp_lost with its detail kept here.
-NO_REACHABLE_GRASP = "grasp_lost"
+# Failure reasons are "column: detail"; the results schema counts the part before ":"
+# (flexbench.evaluation.results.FAILURE_REASONS).
+NO_REACHABLE_GRASP = "no_reachable_grasp"
 
 
 @dataclass
