@@ -374,3 +374,136 @@ def test_set_physics_contact_friction_reaches_the_arm_of_that_instance():
         frictions = [{round(float(s.physical_material.static_friction), 6) for link in art.links
                       for s in link.collision_shapes} for art in backend.robots.arts]
     assert frictions == [{0.8}, {0.36}]
+
+
+def robotiq_around_box(robot_name: str, width: float | None, free: bool = False):
+    """An arm with the Robotiq 2F-85 alone in a SAPIEN scene (gravity on), its TCP held by the OSC, and a box
+    `width` m across the jaws (eef x; 2 x 3 cm otherwise) centred at the TCP: static, or a free 0.2 kg one; pads
+    and box at friction 1. None: no box. Returns the scene, the box entity and the OSC's substep callback."""
+    from flexbench.control import OSC
+    from flexbench.robots.check import make_robot_scene
+    from flexbench_sapien.scene import contact_material, object_collision_groups
+
+    scene = make_robot_scene("sapien", robot_name, np.zeros((1, 4)))
+    v, material = scene.robots, contact_material(1.0)
+    tcp = v.ee_poses()[0].copy()
+    entity = None
+    if width is not None:
+        shape = physx.PhysxCollisionShapeBox(half_size=np.array([width / 2, 0.01, 0.015], dtype=np.float32),
+                                             material=material)
+        shape.set_collision_groups(object_collision_groups(True))
+        body = physx.PhysxRigidDynamicComponent() if free else physx.PhysxRigidStaticComponent()
+        body.attach(shape)
+        if free:
+            body.mass, body.linear_damping, body.angular_damping, body.sleep_threshold = 0.2, 0.0, 0.0, 0.0
+        entity = sapien.Entity()
+        entity.add_component(body)
+        entity.pose = sapien.Pose(tcp[:3].tolist(), tcp[3:].tolist())
+        scene.scene.add_entity(entity)
+    for link in v.arts[0].links:
+        for s in link.collision_shapes:
+            s.set_physical_material(material)
+    osc = OSC(v)
+    osc.set_targets(tcp[None, :3], tcp[None, 3:])
+    return scene, entity, osc.substep_callback()
+
+
+def pad_gap(v) -> float:
+    """m between the two Robotiq finger pads' inner faces along the jaws' closing line (eef x)."""
+    centres = []
+    for name in ("left_inner_finger", "right_inner_finger"):
+        link = next(link for link in v.arts[0].links if link.name == name)
+        pad = next(s for s in link.collision_shapes if isinstance(s, physx.PhysxCollisionShapeBox)
+                   and np.isclose(s.half_size[1], 0.001))  # robosuite's fingerpad_collision: 1 mm thick
+        centres.append(np.asarray((link.entity_pose * pad.local_pose).p, dtype=np.float64))
+    closing = quat_to_matrix(v.ee_poses()[:1, 3:])[0][:, 0]
+    return abs(float((centres[0] - centres[1]) @ closing)) - 2 * 0.001
+
+
+def close_and_watch(scene, on_substep, steps: int = 20) -> dict[str, float]:
+    """Close the gripper fully for `steps` control steps; the fastest gripper joint at a control step's end (what
+    the executor's velocity bound sees) and within any substep, and the worst linkage coupling error."""
+    v = scene.robots
+    g = v.description.gripper
+    names = g.joint_names
+    coupled = [(names.index(j), names.index(d), m) for j, d, m in g.mimic]
+    worst = {"step": 0.0, "substep": 0.0, "coupling": 0.0}
+
+    def watch(k: int) -> None:
+        on_substep(k)
+        q = v.gripper_positions()[0]
+        worst["substep"] = max(worst["substep"], float(np.abs(v.gripper_velocities()).max()))
+        worst["coupling"] = max([worst["coupling"]] + [abs(q[j] - m * q[d]) for j, d, m in coupled])
+
+    v.set_gripper(np.ones(1))
+    for _ in range(steps):
+        scene.step(watch)
+        worst["step"] = max(worst["step"], float(np.abs(v.gripper_velocities()).max()))
+    return worst
+
+
+@pytest.mark.parametrize("robot_name", ["ur5e", "kinova3"])
+def test_the_robotiq_four_bar_is_the_parallelogram_of_the_mimic_couplings(robot_name):
+    """The PhysX loop closures pin each inner knuckle's far end to its inner finger; at every closure of the other
+    backends' joint couplings (GripperDescription.positions) both links put that corner at the same point."""
+    from flexbench.robots import robot
+    from flexbench.robots.check import make_robot_scene
+    from flexbench_sapien.robot import FOUR_BARS, four_bar_corners
+
+    desc = robot(robot_name)
+    scene = make_robot_scene("sapien", robot_name, np.zeros((1, 4)))
+    try:
+        v = scene.robots
+        art = v.arts[0]
+        corners = four_bar_corners(art, desc)
+        assert len(corners) == len(FOUR_BARS[desc.gripper.name]) == 2
+        path = []
+        for closure in np.linspace(0.0, 1.0, 9):
+            v.set_joint_state([0], np.array([desc.home]), gripper_q=desc.gripper.positions(closure)[None])
+            for bar, on_bar, coupler, on_coupler in corners:
+                gap = np.linalg.norm(np.subtract((bar.entity_pose * on_bar).p, (coupler.entity_pose * on_coupler).p))
+                assert gap < 1e-5, f"{bar.name} / {coupler.name} corner {gap * 1000:.3f} mm apart at closure {closure}"
+            path.append(np.asarray((corners[0][0].entity_pose * corners[0][1]).p))
+        assert np.linalg.norm(path[-1] - path[0]) > 0.03  # the corner swings with the stroke (the poses are current)
+    finally:
+        scene.close()
+
+
+@pytest.mark.parametrize("robot_name", ["ur5e", "kinova3"])
+def test_the_robotiq_closes_on_nothing_and_on_a_fixed_box_within_the_velocity_bound(robot_name):
+    """Closing on nothing reaches the closed stroke; closing on a static box stops the pads at its faces with the
+    linkage coupled and every gripper joint well inside the executor's velocity bound. With the URDF loader's mimic
+    tendons (PhysX springs of 1e5 N m/rad, undamped) a 2 cm box broke the coupling by 3.2 rad, the fingers reached
+    2900 rad/s within a substep and 205 rad/s at a step's end, and the pads closed through the box."""
+    from flexbench.backends.robot_view import VELOCITY_BOUND
+
+    for width in (None, 0.02, 0.04):
+        scene, _box, hold = robotiq_around_box(robot_name, width)
+        try:
+            v = scene.robots
+            g = v.description.gripper
+            worst = close_and_watch(scene, hold)
+            driven = v.gripper_positions()[0, [g.joint_names.index(j) for j in g.driven]]
+            where = f"{robot_name}, box {width} m: {worst}, driven joints at {driven.round(3).tolist()}"
+            assert worst["step"] < VELOCITY_BOUND and worst["substep"] < 2 * VELOCITY_BOUND, where
+            assert worst["coupling"] < 0.05, where
+            if width is None:
+                np.testing.assert_allclose(driven, g.closed_q, atol=0.01, err_msg=where)
+            else:
+                assert abs(pad_gap(v) - width) < 0.0015, f"{where}: pads {pad_gap(v) * 1000:.1f} mm apart"
+        finally:
+            scene.close()
+
+
+def test_the_robotiq_holds_a_free_box_against_gravity():
+    """A free 0.2 kg box 3 cm across, closed on at the TCP and held for 1 s, stays between the pads (within 1 cm);
+    with the loader's mimic tendons it was thrown out (4-7 m away after 1 s)."""
+    scene, box, hold = robotiq_around_box("ur5e", 0.03, free=True)
+    try:
+        start = np.asarray(box.pose.p, dtype=np.float64)
+        worst = close_and_watch(scene, hold)
+        shift = float(np.linalg.norm(np.asarray(box.pose.p, dtype=np.float64) - start))
+        assert shift < 0.01, f"the box moved {shift * 1000:.1f} mm ({worst})"
+        assert 0.025 < pad_gap(scene.robots) < 0.031, pad_gap(scene.robots)
+    finally:
+        scene.close()

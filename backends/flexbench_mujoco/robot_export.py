@@ -14,8 +14,8 @@ removed (the backends apply the controller's torques and the gripper drive direc
 The Robotiq 2F-85's linkage: robosuite couples its six hinges with two soft fixed tendons (stiffness 0.4,
 coefficients 1, -3, 1), which do not hold the four-bar: under gravity the inner knuckles fall to their limits.
 flexbench replaces them with the four-bar's kinematic coupling (inner knuckle = +q, inner finger = -q of the
-outer knuckle, `GripperDescription.mimic`) as MuJoCo joint equalities, the same coupling as SAPIEN's mimic
-tendons and PyBullet's gear constraints.
+outer knuckle, `GripperDescription.mimic`) as MuJoCo joint equalities, the same linkage as PyBullet's gear
+constraints and SAPIEN's closed four-bar (the `<mimic>` tags stay in the URDF; SAPIEN builds no tendons of them).
 
 The URDF lands in a user cache directory ($XDG_CACHE_HOME or ~/.cache, then flexbench/robots), one folder per
 robot keyed by robosuite's version and a hash of the compiled MJCF, written atomically; nothing is downloaded.

@@ -6,8 +6,10 @@ Choices (each differs from a SAPIEN / PhysX default):
   damping, a sleep threshold) would add passive forces the other simulators do not have.
 - Collisions: robot shapes carry the scene's robot collision groups (flexbench_sapien.scene): an arm touches
   objects but never itself or another arm.
-- The Robotiq 2F-85's coupled linkage comes from the URDF's `<mimic>` tags, which SAPIEN's loader builds as
-  PhysX fixed tendons (stiffness 1e5).
+- The Robotiq 2F-85's four-bar is closed per side by a PhysX D6 joint (`FOUR_BARS`: the inner knuckle's far end
+  pinned to the inner finger; the parallelogram of the other backends' couplings), not by the fixed tendons
+  SAPIEN's loader makes of `<mimic>` (undamped 1e5 N m/rad springs), which contact tore apart (3.2 rad on a fixed
+  2 cm box, fingers at 2900 rad/s, pads through the box). Masses and the gripper drive are unchanged.
 - attach is a PhysX D6 joint (`scene.create_drive`) from the TCP link to the instance's target link: linear axes
   locked, rotation held by a stiff slerp drive (WELD_SLERP); detach removes the component.
 - Joints are mapped by name: SAPIEN orders the Robotiq arms' active joints differently from MuJoCo.
@@ -44,14 +46,58 @@ from flexbench_sapien.scene import (
 WELD_SLERP = (1.0e8, 1.0e4)
 
 
+# The four-bar of each finger of a gripper whose linkage closes a loop, as (bar joint, coupler joint): the bar's
+# child link (the Robotiq's inner knuckle) and the coupler's child link (the inner finger, pivoting on the driven
+# outer knuckle) meet at the parallelogram's fourth corner, the bar's pivot plus the driven link's vector from its
+# own pivot to the coupler's pivot.
+FOUR_BARS = {
+    "Robotiq85Gripper": (("left_inner_knuckle_joint", "left_inner_finger_joint"),
+                         ("right_inner_knuckle_joint", "right_inner_finger_joint")),
+}
+
+
+def four_bar_corners(art: physx.PhysxArticulation, desc: RobotDescription) -> list[tuple[
+        physx.PhysxArticulationLinkComponent, sapien.Pose, physx.PhysxArticulationLinkComponent, sapien.Pose]]:
+    """Per four-bar of the gripper (FOUR_BARS): (bar link, the corner in its frame, coupler link, the corner in its
+    frame), from the link poses with the gripper open (every gripper joint at 0; the arm where it is)."""
+    qpos = art.get_qpos()
+    names = [j.name for j in art.active_joints]
+    opened = qpos.copy()
+    opened[[names.index(n) for n in desc.gripper.joint_names]] = 0.0
+    art.set_qpos(opened)
+    joints = {j.name: j for j in art.joints}
+    corners = []
+    for bar_name, coupler_name in FOUR_BARS.get(desc.gripper.name, ()):
+        bar, coupler = joints[bar_name], joints[coupler_name]
+        driven_pivot = np.asarray(coupler.parent_link.entity_pose.p)  # the driven link's frame is its joint's
+        corner = np.asarray(bar.child_link.entity_pose.p) + np.asarray(coupler.child_link.entity_pose.p) - driven_pivot
+        point = sapien.Pose(corner.astype(np.float32))
+        corners.append((bar.child_link, bar.child_link.entity_pose.inv() * point,
+                        coupler.child_link, coupler.child_link.entity_pose.inv() * point))
+    art.set_qpos(qpos)
+    return corners
+
+
+def close_four_bars(scene: sapien.Scene, art: physx.PhysxArticulation, desc: RobotDescription) -> None:
+    """Close each four-bar of the gripper (FOUR_BARS) with a PhysX D6 joint whose linear axes are locked: the
+    corner stays one point of both links, the rotation about it free."""
+    for bar, bar_corner, coupler, coupler_corner in four_bar_corners(art, desc):
+        pin = scene.create_drive(bar, bar_corner, coupler, coupler_corner)
+        for lock in (pin.set_limit_x, pin.set_limit_y, pin.set_limit_z):
+            lock(0.0, 0.0)  # a (0, 0) limit locks the axis
+
+
 def load_arm(scene: sapien.Scene, desc: RobotDescription, pose: np.ndarray, contact: bool = True,
              pair_friction: float | None = None) -> physx.PhysxArticulation:
     """One fixed-root arm at base pose (x, y, z, yaw), PhysX defaults overridden, the robot collision groups; with
-    `pair_friction`, every shape carries that coefficient (PhysX averages the two sides: the pair value)."""
+    `pair_friction`, every shape carries that coefficient (PhysX averages the two sides: the pair value). A gripper
+    in FOUR_BARS gets its closed chain instead of the URDF's mimic tendons."""
     loader = scene.create_urdf_loader()
     loader.fix_root_link = True
-    art = loader.load(str(export_urdf(desc)))
+    builder = loader.load_file_as_articulation_builder(str(export_urdf(desc)))
+    art = builder.build(fix_root_link=True, build_mimic_joints=desc.gripper.name not in FOUR_BARS)
     art.root_pose = base_pose(pose)
+    close_four_bars(scene, art, desc)
     groups = robot_collision_groups(contact)
     material = None if pair_friction is None else contact_material(pair_friction)
     for link in art.links:
