@@ -514,29 +514,46 @@ def _with_episodes(e: Estimate, n_episodes: int) -> str:
 
 TABLE_II_NOTE = ("Each cell: success over all its episodes (pooled over training runs or evaluation seeds, objects "
                  "and trials) with its Wilson score 95 % interval, and the episode count n.")
+IN_REACH_NOTE = ("Each cell: success over the episodes whose handle the arm could reach (a grasp proposal passed IK; "
+                 "pooled as in Table II) with its Wilson score 95 % interval, and how many of the cell's episodes "
+                 "that is; '-' where none was in reach. Trials out of reach are `no_reachable_grasp` in "
+                 "robot_failures.md.")
 
 
-def table2_markdown(rows: Sequence[LeaderboardRow]) -> str:
+def _table2_cell(row: LeaderboardRow) -> str:
+    """Success over every episode of a Table II cell."""
+    return _with_episodes(wilson(row.n_success_total, row.n_episodes_total), row.n_episodes_total)
+
+
+def _in_reach_cell(row: LeaderboardRow) -> str:
+    """Success over the episodes of a cell that found a reachable grasp."""
+    n = row.n_episodes_total - row.fail_no_reachable_grasp
+    reached = f"(n {n} of {row.n_episodes_total})"
+    return f"{_interval(wilson(row.n_success_total, n), 2)} {reached}" if n else f"- {reached}"
+
+
+def table2_markdown(rows: Sequence[LeaderboardRow], title: str = "Table II", note: str = TABLE_II_NOTE,
+                    cell_text: Callable[[LeaderboardRow], str] = _table2_cell) -> str:
     """The paper's Table II per profile, evaluation backend and grasp mode: robot x category success [Wilson 95 %
     interval] (n episodes) of every trained policy executed on the backend it was trained on, the random, constant
-    and analytic baselines (a column each, empty where not run), and the paper's published FLEX number."""
+    and analytic baselines (a column each, empty where not run), and the paper's published FLEX number; `title`,
+    `note` and `cell_text` make the same table of another success measure."""
     robot = [r for r in rows if r.robot != NO_ROBOT]
-    out = [TABLE_II_NOTE, ""] if robot else []
+    out = [note, ""] if robot else []
     for profile, backend, grasp in sorted({(r.profile, r.eval_backend, r.grasp_mode) for r in robot}):
         on = [r for r in robot if (r.profile, r.eval_backend, r.grasp_mode) == (profile, backend, grasp)]
         trained = sorted({_label(r.method, r.train_profile) for r in on if r.train_backend == backend})
         columns = trained + list(TABLE_II_BASELINES)
         cell = {(r.robot, r.object_category, _label(r.method, r.train_profile)): r for r in on
                 if r.train_backend in (backend, "none")}
-        out += [f"### Table II: {backend}, profile {profile}, grasp mode {grasp}", "",
+        out += [f"### {title}: {backend}, profile {profile}, grasp mode {grasp}", "",
                 "| robot | category | paper: FLEX (" + PAPER_SOURCE + ") | "
                 + " | ".join(f"{c}, trained on {backend}" if c in trained else c for c in columns) + " |",
                 "|---|---|---|" + "---|" * len(columns)]
         for rb, cat in sorted({(r.robot, r.object_category) for r in on},
                               key=lambda k: (_paper_order("robot", k[0]), _paper_order("category", k[1]))):
             paper = PAPER_TABLE_II.get((rb, cat))
-            texts = [_with_episodes(wilson(c.n_success_total, c.n_episodes_total), c.n_episodes_total)
-                     if (c := cell.get((rb, cat, m))) else "" for m in columns]
+            texts = [cell_text(c) if (c := cell.get((rb, cat, m))) else "" for m in columns]
             out.append(f"| {rb} | {cat} | {'' if paper is None else f'{paper:.2f}'} | " + " | ".join(texts) + " |")
         out.append("")
     return "\n".join(out)
@@ -653,9 +670,12 @@ def plot_failures(failures: Sequence[FailureRow], path: Path) -> None:
 
 
 def build_robot_tables(raw: Sequence[ResultRow], rows: Sequence[LeaderboardRow], out: Path) -> None:
-    """Write robot_table2.md, robot_transfer_cube.md with a heat map per robot (robot_transfer_cube_<robot>_<grasp
-    mode>.png), robot_failures.csv/.md/.png to `out`, from the robot rows of `raw` and their aggregate `rows`."""
+    """Write robot_table2.md, robot_in_reach.md (Table II over the trials in reach), robot_transfer_cube.md with a
+    heat map per robot (robot_transfer_cube_<robot>_<grasp mode>.png), robot_failures.csv/.md/.png to `out`, from
+    the robot rows of `raw` and their aggregate `rows`."""
     (out / "robot_table2.md").write_text(table2_markdown(rows), encoding="utf-8")
+    (out / "robot_in_reach.md").write_text(table2_markdown(rows, "Success in reach", IN_REACH_NOTE, _in_reach_cell),
+                                           encoding="utf-8")
     cube = robot_transfer_cube(raw)
     (out / "robot_transfer_cube.md").write_text(cube_markdown(cube), encoding="utf-8")
     for (robot, grasp), matrices in cube.items():

@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 from _result_rows import result_row
 from flexbench.cli.main import app
 from flexbench.evaluation.results import write_results
-from flexbench.leaderboard import (PAPER_TABLE_II, TABLE_II_BASELINES, aggregate, build, failure_breakdown,
-                                   robot_transfer_cube, table2_markdown)
+from flexbench.leaderboard import (IN_REACH_NOTE, PAPER_TABLE_II, TABLE_II_BASELINES, _in_reach_cell, aggregate, build,
+                                   failure_breakdown, robot_transfer_cube, table2_markdown)
 from flexbench.sweep import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,6 +77,18 @@ def test_table2_leaves_a_missing_baseline_empty_not_absent():
     assert all(line.split("|")[-3].strip() == "" for line in section[4:] if line)
 
 
+def test_success_in_reach_leaves_out_the_trials_with_no_reachable_grasp():
+    rows = [robot_row(success=0.6, n=10, fails={"fail_no_reachable_grasp": 4}),  # 6 of the 6 in reach opened
+            robot_row(run=1, success=0.0, n=10, fails={"fail_no_reachable_grasp": 10})]
+    first, second = (table2_markdown(aggregate([r]), "Success in reach", IN_REACH_NOTE, _in_reach_cell)
+                     .split("### ")[1].splitlines()[4].split("|")[4].strip() for r in rows)
+    assert first == "1.00 [0.61, 1.00] (n 6 of 10)"  # Wilson: 6 of 6
+    assert second == "- (n 0 of 10)"  # none in reach: no rate, not a zero
+    both = aggregate(rows)
+    assert table2_markdown(both).split("### ")[1].splitlines()[4].split("|")[4].strip() == "0.30 [0.15, 0.52] (n 20)"
+    assert _in_reach_cell([r for r in both if r.method == "flex"][0]) == "1.00 [0.61, 1.00] (n 6 of 20)"
+
+
 def test_cube_cells_have_intervals_episode_counts_and_paired_differences():
     cube = robot_transfer_cube(grid() + [result_row()])  # a force-space row stays out of the cube
     assert list(cube) == [("panda", "grasp"), ("ur5e", "grasp")]
@@ -113,7 +125,7 @@ def test_leaderboard_command_regenerates_the_robot_tables_byte_for_byte(tmp_path
         outputs.append(sorted(p.name for p in (tmp_path / name).iterdir()))
     assert outputs[0] == outputs[1] == sorted(
         ["leaderboard.csv", "leaderboard.md", "leaderboard.png", "transfer_matrix.md", "transfer_matrix.png",
-         "robot_table2.md", "robot_transfer_cube.md", "robot_transfer_cube_panda_grasp.png",
+         "robot_table2.md", "robot_in_reach.md", "robot_transfer_cube.md", "robot_transfer_cube_panda_grasp.png",
          "robot_transfer_cube_ur5e_grasp.png", "robot_failures.csv", "robot_failures.md", "robot_failures.png"])
     for name in outputs[0]:
         assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
