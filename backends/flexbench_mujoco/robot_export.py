@@ -14,7 +14,7 @@ removed (the backends apply the controller's torques and the gripper drive direc
 The Robotiq 2F-85's linkage: robosuite couples its six hinges with two soft fixed tendons (stiffness 0.4,
 coefficients 1, -3, 1), which do not hold the four-bar: under gravity the inner knuckles fall to their limits.
 flexbench replaces them with the four-bar's kinematic coupling (inner knuckle = +q, inner finger = -q of the
-outer knuckle, `GripperDescription.mimic`) as MuJoCo joint equalities, the same linkage as PyBullet's gear
+outer knuckle, `GripperDescription.mimic`) as near-hard MuJoCo joint equalities, the same linkage as PyBullet's gear
 constraints and SAPIEN's closed four-bar (the `<mimic>` tags stay in the URDF; SAPIEN builds no tendons of them).
 
 The URDF lands in a user cache directory ($XDG_CACHE_HOME or ~/.cache, then flexbench/robots), one folder per
@@ -40,9 +40,13 @@ from flexbench.robots import RobotDescription, RobotError
 
 ARM_PREFIX = "robot0_"
 GRIPPER_PREFIX = "gripper0_"
-EXPORT_FORMAT = "2"
-# The gripper linkage's joint couplings: stiff (4 ms time constant, twice the 2 ms substep) and critically damped.
-COUPLING_SOLREF = (0.004, 1.0)  # bump when the URDF writer changes, so old cache entries are not reused
+EXPORT_FORMAT = "2"  # bump when the URDF writer changes, so old cache entries are not reused
+# The gripper linkage's joint couplings: stiff (4 ms time constant, twice the 2 ms substep), critically damped, and
+# near-hard (impedance 0.99-0.999; MuJoCo's default 0.9-0.95 let a UR5e's 23 N squeeze on a handle bend each inner
+# finger 0.056 rad off its coupling, the pads opened 3.2 deg toward the tips and the handle crept out of them:
+# 5.9 mm in 3 s held still, out of the gripper under the probe's pull; at 0.99-0.999, 0.0014 rad and 0.6 mm).
+COUPLING_SOLREF = (0.004, 1.0)
+COUPLING_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
 def robosuite_version() -> str:
@@ -99,7 +103,8 @@ def robot_spec(desc: RobotDescription) -> mujoco.MjSpec:
             spec.delete(tendon)
         for joint, driven, multiplier in desc.gripper.mimic:
             spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=mjcf_name(desc, joint), name2=mjcf_name(desc, driven),
-                              data=[0.0, multiplier] + [0.0] * (mujoco.mjNEQDATA - 2), solref=list(COUPLING_SOLREF))
+                              data=[0.0, multiplier] + [0.0] * (mujoco.mjNEQDATA - 2), solref=list(COUPLING_SOLREF),
+                              solimp=list(COUPLING_SOLIMP))
     return spec
 
 

@@ -1,0 +1,57 @@
+"""The Robotiq 2F-85 holding a drawer handle: with the TCP held still after the grasp, its four-bar stays on the
+kinematic coupling (inner finger = -q of the outer knuckle) under the squeeze, so the pads stay parallel and the
+handle stays where it was grasped. A yielding linkage tilts the pads open toward the tips and the squeeze itself
+pushes the handle out (MuJoCo at the default equality impedance: 0.056 rad, the handle 5.9 mm out in 3 s)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexbench.execution.executor import ExecConfig, Execution, build_robot_scene, draw_yaws
+from flexbench.geometry import quat_to_matrix, transform_points
+from flexbench.learn.policy import AnalyticPolicy
+from flexbench.objects.splits import load_split_objects
+
+HOLD_STEPS = 60  # 3 s at 20 Hz
+
+
+def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp trashcan_s2_000's handle with a UR5e (3 trials at the executor's yaws), hold the TCP still for 3 s;
+    the worst inner-finger coupling error (rad) and the handle's drift from its grasp point along the approach
+    (m, the TCP's z), per trial."""
+    objects = load_split_objects("default", "test")
+    index = [o.anno_id for o in objects].index("trashcan_s2_000")
+    config = ExecConfig(robot="ur5e", backend=backend_name, trials=3, seed=0)
+    backend = build_robot_scene(objects[index], config, draw_yaws("prismatic", config, index))
+    try:
+        run = Execution(backend, AnalyticPolicy("prismatic"), config)
+        run.grasp()
+        assert run.active.all(), run.failure
+        view, gripper = run.view, run.view.description.gripper
+        hold = view.ee_poses().copy()
+        for _ in range(HOLD_STEPS):
+            run.osc.set_targets(hold[:, :3], hold[:, 3:])
+            run.step()
+        q = view.gripper_positions()
+        names = gripper.joint_names
+        coupling = np.max([np.abs(q[:, names.index(j)] - m * q[:, names.index(d)]) for j, d, m in gripper.mimic], axis=0)
+        ee = view.ee_poses()
+        offset = ee[:, :3] - transform_points(backend.link_poses(), run.grasp_local[:, :3])
+        approach = np.einsum("nij,ni->nj", quat_to_matrix(ee[:, 3:]), offset)[:, 2]
+        return coupling, np.abs(approach)
+    finally:
+        backend.close()
+
+
+@pytest.mark.parametrize("backend_name", [
+    "mujoco",
+    pytest.param("pybullet", marks=pytest.mark.xfail(strict=True, reason=(
+        "PyBullet's JOINT_GEAR couplings yield under the squeeze: 0.22-0.25 rad off, the handle 8-9 mm out"))),
+    pytest.param("sapien", marks=pytest.mark.xfail(strict=True, reason=(
+        "SAPIEN's four-bar holds (0.001 rad) but the handle still creeps 16.6 mm out in 3 s: not yet explained"))),
+])
+def test_the_robotiq_holds_a_handle_where_it_grasped_it(backend_name):
+    coupling, drift = held_handle(backend_name)
+    assert coupling.max() < 0.01, f"{backend_name}: linkage {coupling.round(4)} rad off its coupling"
+    assert drift.max() < 0.002, f"{backend_name}: handle {np.round(drift * 1000, 2)} mm from its grasp point"
