@@ -69,6 +69,7 @@ class LeaderboardRow:
     object_category: str
     split: str
     profile_version: str
+    schema_versions: str  # the results schema versions of its rows, e.g. "3" or "2;3"
     n_seeds: int
     n_episodes_total: int
     n_success_total: int
@@ -218,6 +219,7 @@ def aggregate(rows: Sequence[ResultRow]) -> list[LeaderboardRow]:
         out.append(LeaderboardRow(
             *key,
             profile_version=";".join(sorted({str(r.profile_version) for r in g})),
+            schema_versions=";".join(sorted({str(r.schema_version) for r in g})),
             n_seeds=len({independent_unit(r) for r in g}),
             n_episodes_total=sum(r.n_episodes for r in g),
             n_success_total=sum(r.n_success for r in g),
@@ -516,8 +518,8 @@ TABLE_II_NOTE = ("Each cell: success over all its episodes (pooled over training
                  "and trials) with its Wilson score 95 % interval, and the episode count n.")
 IN_REACH_NOTE = ("Each cell: success over the episodes whose handle the arm could reach (a grasp proposal passed IK; "
                  "pooled as in Table II) with its Wilson score 95 % interval, and how many of the cell's episodes "
-                 "that is; '-' where none was in reach. Trials out of reach are `no_reachable_grasp` in "
-                 "robot_failures.md.")
+                 "that is; '-' where none was in reach, or where its rows predate results schema v3, which "
+                 "records reach. Trials out of reach are `no_reachable_grasp` in robot_failures.md.")
 
 
 def _table2_cell(row: LeaderboardRow) -> str:
@@ -526,7 +528,10 @@ def _table2_cell(row: LeaderboardRow) -> str:
 
 
 def _in_reach_cell(row: LeaderboardRow) -> str:
-    """Success over the episodes of a cell that found a reachable grasp."""
+    """Success over the episodes of a cell that found a reachable grasp; rows older than schema v3 did not record
+    reach (v2 counted a trial with no reachable grasp under grasp_lost), so such a cell has no rate."""
+    if any(int(v) < 3 for v in row.schema_versions.split(";")):
+        return f"- (reach not recorded: schema v{row.schema_versions} rows)"
     n = row.n_episodes_total - row.fail_no_reachable_grasp
     reached = f"(n {n} of {row.n_episodes_total})"
     return f"{_interval(wilson(row.n_success_total, n), 2)} {reached}" if n else f"- {reached}"

@@ -87,6 +87,9 @@ def test_success_in_reach_leaves_out_the_trials_with_no_reachable_grasp():
     both = aggregate(rows)
     assert table2_markdown(both).split("### ")[1].splitlines()[4].split("|")[4].strip() == "0.30 [0.15, 0.52] (n 20)"
     assert _in_reach_cell([r for r in both if r.method == "flex"][0]) == "1.00 [0.61, 1.00] (n 6 of 20)"
+    # a v2 row did not record reach (it counted those trials as grasp_lost): no rate, whatever its counts say
+    (old,) = aggregate([robot_row(success=0.6, n=10, schema_version=2)])
+    assert _in_reach_cell(old) == "- (reach not recorded: schema v2 rows)"
 
 
 def test_cube_cells_have_intervals_episode_counts_and_paired_differences():
