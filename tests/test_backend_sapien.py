@@ -425,15 +425,12 @@ def close_and_watch(scene, on_substep, steps: int = 20) -> dict[str, float]:
     the executor's velocity bound sees) and within any substep, and the worst linkage coupling error."""
     v = scene.robots
     g = v.description.gripper
-    names = g.joint_names
-    coupled = [(names.index(j), names.index(d), m) for j, d, m in g.mimic]
     worst = {"step": 0.0, "substep": 0.0, "coupling": 0.0}
 
     def watch(k: int) -> None:
         on_substep(k)
-        q = v.gripper_positions()[0]
         worst["substep"] = max(worst["substep"], float(np.abs(v.gripper_velocities()).max()))
-        worst["coupling"] = max([worst["coupling"]] + [abs(q[j] - m * q[d]) for j, d, m in coupled])
+        worst["coupling"] = max(worst["coupling"], float(g.coupling_error(v.gripper_positions()[0])))
 
     v.set_gripper(np.ones(1))
     for _ in range(steps):

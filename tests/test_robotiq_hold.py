@@ -33,9 +33,7 @@ def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
         for _ in range(HOLD_STEPS):
             run.osc.set_targets(hold[:, :3], hold[:, 3:])
             run.step()
-        q = view.gripper_positions()
-        names = gripper.joint_names
-        coupling = np.max([np.abs(q[:, names.index(j)] - m * q[:, names.index(d)]) for j, d, m in gripper.mimic], axis=0)
+        coupling = gripper.coupling_error(view.gripper_positions())
         ee = view.ee_poses()
         offset = ee[:, :3] - transform_points(backend.link_poses(), run.grasp_local[:, :3])
         approach = np.einsum("nij,ni->nj", quat_to_matrix(ee[:, 3:]), offset)[:, 2]

@@ -150,3 +150,12 @@ def test_attach_needs_an_object_and_names_bad_arms(backend: str) -> None:
     v.detach([0, 1])
     assert not v.attached().any()
     scene.close()
+
+
+def test_gripper_coupling_error_is_the_worst_linkage_deviation():
+    g = robot("ur5e").gripper
+    q = np.stack([g.positions(c) for c in (0.0, 0.5, 1.0)])
+    assert np.all(g.coupling_error(q) < 1e-12)
+    q[1, g.joint_names.index("left_inner_finger_joint")] += 0.03
+    np.testing.assert_allclose(g.coupling_error(q), [0.0, 0.03, 0.0], atol=1e-12)
+    assert robot("panda").gripper.coupling_error(robot("panda").gripper.positions(0.5)) == 0.0

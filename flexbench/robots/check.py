@@ -219,7 +219,6 @@ def gripper_closing(robot_name: str, backend: str, duration: float = 1.0) -> Gri
         v, g = scene.robots, desc.gripper
         names = g.joint_names
         driven = [names.index(j) for j in g.driven]
-        coupled = [(names.index(j), names.index(d), m) for j, d, m in g.mimic]
         stroke = np.array(g.closed_q) - np.array(g.open_q)
         v.set_gripper(np.ones(1))
 
@@ -229,7 +228,7 @@ def gripper_closing(robot_name: str, backend: str, duration: float = 1.0) -> Gri
             q = v.gripper_positions()[0]
             if math.isnan(state["reached"]) and ((q[driven] - np.array(g.open_q)) / stroke >= 0.95).all():
                 state["reached"] = state["substeps"] * scene.config.timestep
-            state["coupling"] = max([state["coupling"]] + [abs(q[j] - m * q[d]) for j, d, m in coupled])
+            state["coupling"] = max(state["coupling"], float(g.coupling_error(q)))
             state["substeps"] += 1
             v.set_arm_torques(v.bias_forces())
 

@@ -65,6 +65,14 @@ class GripperDescription:
             q[names.index(joint)] = multiplier * q[names.index(driven)]
         return q
 
+    def coupling_error(self, q: np.ndarray) -> np.ndarray:
+        """Worst |q_joint - multiplier q_driven| over the linkage's couplings (rad) of gripper positions `q`
+        (..., joints), shape (...); zeros for a gripper without a linkage."""
+        q = np.asarray(q, dtype=np.float64)
+        names = self.joint_names
+        errors = [np.abs(q[..., names.index(j)] - m * q[..., names.index(d)]) for j, d, m in self.mimic]
+        return np.max(errors, axis=0) if errors else np.zeros(q.shape[:-1])
+
 
 @dataclass(frozen=True)
 class RobotDescription:
