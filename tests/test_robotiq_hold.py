@@ -43,11 +43,11 @@ def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("backend_name", [
-    "mujoco",
-    pytest.param("pybullet", marks=pytest.mark.xfail(strict=True, reason=(
-        "PyBullet's JOINT_GEAR couplings yield under the squeeze: 0.22-0.25 rad off, the handle 8-9 mm out"))),
+    "mujoco", "pybullet",
     pytest.param("sapien", marks=pytest.mark.xfail(strict=True, reason=(
-        "SAPIEN's four-bar holds (0.001 rad) but the handle still creeps 16.6 mm out in 3 s: not yet explained"))),
+        "SAPIEN's pads' friction creeps at 16 TGS position iterations: the held TCP pushed 13 mm back, the handle "
+        "16.6 mm out in 3 s (1.1 mm, no creep, frictionless); 32 on the arm holds it (1.9 mm) but shoves "
+        "test_backend_sapien's free box 11.4 mm"))),
 ])
 def test_the_robotiq_holds_a_handle_where_it_grasped_it(backend_name):
     coupling, drift = held_handle(backend_name)

@@ -7,7 +7,8 @@ Choices (each differs from a PyBullet default):
 - Collisions: robot links are in group `ROBOT_GROUP` with mask `OBJECT_GROUP`: they touch objects, never
   themselves or another arm.
 - The Robotiq 2F-85's coupled linkage (URDF `<mimic>`, which PyBullet ignores) is one `JOINT_GEAR` constraint
-  per coupled joint, relating its velocity to the driven joint's.
+  per coupled joint, relating its velocity to the driven joint's and correcting its position (GEAR_ERP); a client
+  with such a gripper runs SOLVER_ITERATIONS solver iterations.
 - attach is a `JOINT_FIXED` constraint from the TCP link to the instance's target link (frames in each link's COM
   frame), maxForce WELD_MAX_FORCE; detach removes it.
 - Reads per arm: `getJointStates`, `getLinkState` (URDF link frame: entries 4 and 5), `calculateJacobian` (its
@@ -30,6 +31,11 @@ from flexbench_pybullet.quiet import pybullet, quiet_c_output
 from flexbench_pybullet.scene import OBJECT_GROUP, ROBOT_GROUP, set_contact_friction, yaw_quat_xyzw
 
 GEAR_MAX_FORCE = 1.0e4  # N m: the gear constraints hold the linkage whatever the drive does
+# A gear's ERP is 0 by default (velocity coupling only: the squeezed inner fingers drifted 0.22-0.25 rad onto their
+# limits and stayed); with ERP 0.3, 50 solver iterations left 0.02-0.1 rad and the handle 3-4 mm out, 200 iterations
+# 0.003 rad and 1.5 mm (tests/test_robotiq_hold.py)
+GEAR_ERP = 0.3
+SOLVER_ITERATIONS = 200  # the client's (PyBullet's default 50): the pads' 16 g links against the arm converge slowly
 WELD_MAX_FORCE = 1.0e5  # N: an attach weld holds whatever the arm's motors (at most a few hundred N) pull
 
 
@@ -56,7 +62,10 @@ def load_arm(client: int, desc: RobotDescription, pose: np.ndarray, pair_frictio
     for joint, driven, multiplier in desc.gripper.mimic:
         gear = pybullet.createConstraint(body, index[driven], body, index[joint], pybullet.JOINT_GEAR, [1, 0, 0],
                                          [0, 0, 0], [0, 0, 0], physicsClientId=client)
-        pybullet.changeConstraint(gear, gearRatio=-multiplier, maxForce=GEAR_MAX_FORCE, physicsClientId=client)
+        pybullet.changeConstraint(gear, gearRatio=-multiplier, maxForce=GEAR_MAX_FORCE, erp=GEAR_ERP,
+                                  physicsClientId=client)
+    if desc.gripper.mimic:
+        pybullet.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client)
     return body
 
 
