@@ -150,13 +150,17 @@ class MujocoRobotView(RobotView):
         gripper_roots = [model.body(p + mjcf_name(desc, desc.gripper.root_link)).id for p in prefixes]
         arm_roots = [model.body(p + mjcf_name(desc, desc.root_link)).id for p in prefixes]
         self._gripper_arm = {int(b): i for i, bodies in enumerate(subtrees(model, np.array(gripper_roots))) for b in bodies}
-        self._robot_bodies = {int(b) for bodies in subtrees(model, np.array(arm_roots)) for b in bodies}
+        arms = subtrees(model, np.array(arm_roots))
+        self._arm_of_body = {int(b): i for i, bodies in enumerate(arms) for b in bodies}
+        self._robot_bodies = set(self._arm_of_body)
+        self._penetration = np.zeros((self.num_arms, 2, 2))
         self._contact_force = np.zeros((self.num_arms, 3))
         self._wrench = np.zeros(6)
         # The welds flexbench_mujoco.scene compiled into a scene with objects (inactive until attach).
         self._weld = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(k))
                                for k in range(self.num_arms)], dtype=np.int64)
         self.weldable = bool(len(self._weld)) and bool((self._weld >= 0).all())
+        self._target_body = {int(model.eq_obj2id[w]) for w in self._weld} if self.weldable else set()
 
     def _sync(self) -> None:
         # mode="clip": the indices are valid by construction (no bounds check, no buffered copy into a contiguous out)
@@ -215,6 +219,23 @@ class MujocoRobotView(RobotView):
                     mujoco.mj_contactForce(m, d, c, self._wrench)
                     self._contact_force[arm] += sign * (contact.frame.reshape(3, 3).T @ self._wrench[:3])
         return self._contact_force
+
+
+    def object_penetration(self) -> np.ndarray:
+        # mj_fwdPosition's collision pass lists every contact of the state as it is (dist < 0: penetration; geom
+        # margins are 0, so nothing farther is listed); qpos and qvel are untouched
+        m, d, depth = self.model, self.data, self._penetration
+        mujoco.mj_fwdPosition(m, d)
+        depth.fill(0.0)
+        for c in range(d.ncon):
+            contact = d.contact[c]
+            b1, b2 = int(m.geom_bodyid[contact.geom[0]]), int(m.geom_bodyid[contact.geom[1]])
+            for body, other in ((b1, b2), (b2, b1)):
+                arm = self._arm_of_body.get(body)
+                if arm is not None and other not in self._robot_bodies:
+                    at = (arm, int(body in self._gripper_arm), int(other not in self._target_body))
+                    depth[at] = max(depth[at], -float(contact.dist))
+        return depth
 
 
 class MujocoRobotScene(RobotScene):

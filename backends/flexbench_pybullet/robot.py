@@ -133,6 +133,7 @@ class PybulletRobotView(RobotView):
         self._inverse_dynamics = np.zeros((n, ndof))
         self._mass_at = (np.arange(n)[:, None, None], self._arm_col[None, :, None], self._arm_col[None, None, :])
         self._contact_force = np.zeros((self.num_arms, 3))
+        self._penetration = np.zeros((self.num_arms, 2, 2))
 
     def _sync(self) -> None:
         c, pose = self.client, self._ee_pose
@@ -205,6 +206,18 @@ class PybulletRobotView(RobotView):
                     self._contact_force[i] += point[9] * np.asarray(point[7]) + sign * (
                         point[10] * np.asarray(point[11]) + point[12] * np.asarray(point[13]))
         return self._contact_force
+
+    def object_penetration(self) -> np.ndarray:
+        # getClosestPoints runs Bullet's narrow phase on the bodies' current transforms (resetJointState updates
+        # them), no step; contactDistance < 0 is penetration. Each arm meets only its own instance's object.
+        depth = self._penetration
+        depth.fill(0.0)
+        for i, body in enumerate(self.bodies if self._weld_targets else []):
+            target, link = self._weld_targets[i]
+            for point in pybullet.getClosestPoints(body, target, 0.0, physicsClientId=self.client):
+                at = (i, int(point[3] in self._gripper_links), int(point[4] != link))
+                depth[at] = max(depth[at], -point[8])
+        return depth
 
 
 def gripper_link_names(client: int, body: int, root: int) -> list[str]:

@@ -158,8 +158,11 @@ class SapienRobotView(RobotView):
         gripper = set(desc.gripper.links)
         self._gripper_arm = {link.entity.per_scene_id: i for i, art in enumerate(arts) for link in art.links
                              if link.name in gripper}
-        self._robot_entities = {link.entity.per_scene_id for art in arts for link in art.links}
+        self._arm_of_entity = {link.entity.per_scene_id: i for i, art in enumerate(arts) for link in art.links}
+        self._robot_entities = set(self._arm_of_entity)
         self._contact_force = np.zeros((self.num_arms, 3))
+        self._penetration = np.zeros((self.num_arms, 2, 2))
+        self._target_entities = {link.entity.per_scene_id for link in self._weld_targets}
 
     def _sync(self) -> None:
         qpos, qvel, pose = self._qpos_all, self._qvel_all, self._ee_pose
@@ -223,6 +226,24 @@ class SapienRobotView(RobotView):
                     impulse = sum((np.asarray(p.impulse, dtype=np.float64) for p in contact.points), np.zeros(3))
                     self._contact_force[arm] += sign * impulse / dt
         return self._contact_force
+
+
+    def object_penetration(self) -> np.ndarray:
+        # PhysX finds contacts only in a step: the system's state is packed, stepped once, its contacts read
+        # (separation < 0: penetration) and the state unpacked again
+        depth, system = self._penetration, self.scene.physx_system
+        depth.fill(0.0)
+        state = system.pack()
+        self.scene.step()
+        for contact in self.scene.get_contacts():
+            a, b = (body.entity.per_scene_id for body in contact.bodies)
+            for body, other in ((a, b), (b, a)):
+                arm = self._arm_of_entity.get(body)
+                if arm is not None and other not in self._robot_entities:
+                    at = (arm, int(body in self._gripper_arm), int(other not in self._target_entities))
+                    depth[at] = max([depth[at]] + [-float(p.separation) for p in contact.points])
+        system.unpack(state)
+        return depth
 
 
 class SapienRobotScene(RobotScene):

@@ -130,6 +130,13 @@ class RobotView(ABC):
         """Total contact force (N, 3), world frame, that everything outside the robot exerts on each arm's
         gripper links (computed on demand, not on the step path)."""
 
+    @abstractmethod
+    def object_penetration(self) -> np.ndarray:
+        """Deepest penetration (N, 2, 2) m of each arm into its instance's object at the state last set, by the
+        simulator's own collision detection and geometry, leaving the scene's state as it was: [arm, part, body],
+        part 0 the arm's links above the gripper, 1 the gripper's; body 0 the target link, 1 the object's other
+        links (a grasp's reach check: IK alone lets a forearm pass through a door). Zeros without objects."""
+
     def unstable(self, bound: float = VELOCITY_BOUND) -> np.ndarray:
         """Scene instance ids whose arm or gripper state is non-finite or moves faster than `bound`."""
         state = np.concatenate([self._q, self._qd, self._gq, self._gqd], axis=1)

@@ -1,7 +1,8 @@
 """The robot part of the conformance suite (flexbench.backends.testing runs it): a full-mode drawer with a Panda beside
 each instance, built through `build_scene`; the backend's RobotView reads, the OSC holding a pose, a push of the
-hand into the drawer felt as opposite contact forces by the object and by the gripper, instability named by
-instance, and FK / inertia / bias agreement with MuJoCo. Simulator-free like the rest of the suite."""
+hand into the drawer felt as opposite contact forces by the object and by the gripper, the arm's penetration into
+an object measured without stepping, instability named by instance, and FK / inertia / bias agreement with MuJoCo.
+Simulator-free like the rest of the suite."""
 
 from __future__ import annotations
 
@@ -78,6 +79,32 @@ def check_robot_push_is_felt_by_object_and_fingers(suite: Suite) -> str | None:
             f"fingers {on_fingers.tolist()} N vs object {on_object.tolist()} N: the forces should be opposite")
         assert not backend.contact_forces()[1].any() and not v.finger_contact_forces()[1].any()
         return f"push {on_object[0]:.1f} N on the drawer, {on_fingers[0]:.1f} N on the gripper"
+    finally:
+        backend.close()
+
+
+@check
+def check_robot_object_penetration_is_measured_without_stepping(suite: Suite) -> str | None:
+    """object_penetration at home is zero; with arm 0's TCP set (IK) 3 cm into the drawer, its gripper's depth into
+    the target link exceeds 1 cm, arm 1 still reads zero, and the query leaves every joint where it was."""
+    from flexbench.execution.grasp import solve_ik
+
+    backend = robot_scene(suite.name)
+    try:
+        v = backend.robots
+        home = v.object_penetration().copy()
+        assert home.shape == (2, 2, 2) and not home.any(), f"at home: {home.tolist()} m, expected zeros"
+        target = v.ee_poses()[:1].copy()
+        target[0, 0] -= 0.08  # from 5 cm in front of the drawer's face to 3 cm behind it
+        _, ok = solve_ik(v, np.array([0]), target, v.arm_positions()[:1].copy())
+        assert ok.all(), "IK could not place the TCP 3 cm into the drawer"
+        q, objects = v.arm_positions().copy(), backend.joint_positions().copy()
+        depth = v.object_penetration()
+        assert depth[0, 1, 0] > 0.01 and not depth[1].any(), f"penetration {depth.tolist()} m"
+        v.sync()
+        assert np.array_equal(v.arm_positions(), q) and np.array_equal(backend.joint_positions(), objects), (
+            "the query moved the arms or the drawers")
+        return f"gripper {depth[0, 1, 0] * 1000:.1f} mm into the drawer, arm above it {depth[0, 0].max() * 1000:.1f} mm"
     finally:
         backend.close()
 

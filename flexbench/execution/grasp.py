@@ -14,7 +14,8 @@ so a grasp is one TCP pose.
 
 Reach (`solve_ik`, `first_reachable`): batched damped least squares through the backend's own kinematics (the
 RobotView's pose and Jacobian after a joint-state write), for the pre-grasp and the grasp pose, within the joint
-limits; position only with `IKConfig(orient=False)`.
+limits; position only with `IKConfig(orient=False)`. A pose reaches only where no link above the gripper is inside
+the object there (`RobotView.object_penetration`, the backend's own collision detection).
 """
 
 from __future__ import annotations
@@ -45,6 +46,10 @@ GRIPPER_STROKE = {"PandaGripper": 0.08, "Robotiq85Gripper": 0.085}
 # closures 0.5-0.9, MuJoCo kinematics of robosuite's models): the Robotiq 2F-85's pads sweep forward as it closes
 GRIPPER_TIP = {"PandaGripper": 0.0092, "Robotiq85Gripper": 0.0182}
 FACE_CLEARANCE = 0.003  # m kept between the fingertips and the face the handle stands on
+# m a link above the gripper may overlap the object at a reach-checked pose (contact softness): IK alone passed a
+# Panda forearm 22-25 mm into a side-on microwave door at the grasp pose (MuJoCo, SAPIEN; PyBullet 24-27), which then
+# stopped the hand short of the handle
+PENETRATION_TOLERANCE = 0.002
 
 
 class GraspError(ValueError):
@@ -254,11 +259,22 @@ def first_reachable(view: RobotView, links: np.ndarray, candidates: list[GraspCa
             break
         target = world_pose(links[todo], np.tile(candidate.pose(), (len(todo), 1)))
         q1, ok1 = solve_ik(view, todo, retreat(target, pre_grasp), seeds[todo], config)
+        ok1 &= clear_of_objects(view, todo)
         todo, q1, target = todo[ok1], q1[ok1], target[ok1]  # the grasp pose only where the pre-grasp passed
-        _, ok2 = solve_ik(view, todo, target, q1, config) if len(todo) else (None, np.zeros(0, dtype=bool))
+        if not len(todo):
+            continue
+        _, ok2 = solve_ik(view, todo, target, q1, config)
+        ok2 &= clear_of_objects(view, todo)
         ok = todo[ok2]
         chosen[ok], q_pre[ok], goal[ok] = k, q1[ok2], target[ok2]
     return chosen, q_pre, goal
+
+
+def clear_of_objects(view: RobotView, arms: np.ndarray) -> np.ndarray:
+    """Which of `arms`, as last set, keep the links above the gripper out of the object (to PENETRATION_TOLERANCE):
+    a forearm cannot pass through a door, while a hand touching the part only stops on it (whether its pads still
+    closed on the handle is the grasp check's to say)."""
+    return view.object_penetration()[arms, 0].max(axis=1) <= PENETRATION_TOLERANCE
 
 
 def world_pose(link_pose: np.ndarray, local_pose: np.ndarray) -> np.ndarray:

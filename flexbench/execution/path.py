@@ -17,7 +17,7 @@ import numpy as np
 
 from flexbench.backends.base import Backend
 from flexbench.estimation import set_open_fraction
-from flexbench.execution.grasp import GraspCandidate, IKConfig, retreat, solve_ik, world_pose
+from flexbench.execution.grasp import GraspCandidate, IKConfig, clear_of_objects, retreat, solve_ik, world_pose
 
 PATH_STEPS = 5  # open fractions solved from the success fraction back to the start (each seeds the next)
 FAR_SEEDS = 3  # seeds at the success fraction: the given one, then seeded random perturbations of it
@@ -43,8 +43,8 @@ def path_reachable(backend: Backend, candidates: list[GraspCandidate], seeds: np
                    start: float, end: float, reachable: np.ndarray, config: IKConfig | None = None) -> GraspPath:
     """Per `reachable` arm (N,), the first of `candidates` whose grasp, held on the target link, passes IK at
     PATH_STEPS open fractions from `end` back to `start` with every joint PATH_MARGIN from its limits, and whose
-    pre-grasp (`pre_grasp` m back) passes at `start`; where none keeps the margin, the passing one that comes
-    closest. The objects are left at `start`."""
+    pre-grasp (`pre_grasp` m back) passes at `start`, both clear of the objects there; where none keeps the
+    margin, the passing one that comes closest. The objects are left at `start`."""
     view, desc = backend.robots, backend.robots.description
     n, dof = view.num_arms, desc.dof
     fractions = np.linspace(end, start, PATH_STEPS)
@@ -80,7 +80,9 @@ def path_reachable(backend: Backend, candidates: list[GraspCandidate], seeds: np
             qs.append(q)
             tcps.append(target[:, :3])
         q_pre, reached = solve_ik(view, todo, retreat(target, pre_grasp), q, chain)
-        ok &= reached
+        ok &= reached & clear_of_objects(view, todo)
+        view.set_joint_state(todo, q)  # the grasp at the start, clear of the objects too
+        ok &= clear_of_objects(view, todo)
         path = np.stack(qs[::-1], axis=1)
         clear = np.minimum(path - desc.lower, desc.upper - path).min(axis=(1, 2))
         ok &= clear > margin[todo]
