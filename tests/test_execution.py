@@ -248,3 +248,21 @@ def test_an_attached_door_opens_where_the_first_reachable_grasp_stalls_the_arm(d
     config = ExecConfig(grasp="attach", trials=1, yaw_range=(-0.22, -0.22))
     batch = execute_object(AnalyticPolicy(), dishwasher, config)
     assert batch.metrics.success.all(), (batch.failures, batch.metrics.open_fraction)
+
+
+def test_a_failed_trial_whose_grasp_no_ik_path_holds_to_the_success_fraction_says_so(microwave):
+    """The microwave turned side-on (yaw -1.3) has a grasp at the closed door but none IK holds to 80 % open: its
+    failure names that beside the reason; the same failure facing the arm (yaw -0.3, a path exists) does not."""
+    config = ExecConfig(trials=2)
+    scene = build_robot_scene(microwave, config, np.array([-0.3, -1.3]))
+    try:
+        run = Execution(scene, AnalyticPolicy(), config)
+        run.grasp()
+        assert run.path.chosen[0] >= 0 and run.path.chosen[1] < 0, run.path.chosen
+        run.failure = ["", ""]
+        run.active[:] = True
+        run.fail(np.array([0, 1]), "timeout")
+        assert run.reasons(np.array([False, False])) == ["timeout", "timeout: no grasp stays in IK to 80% open"]
+        assert run.reasons(np.array([True, False]))[0] == ""
+    finally:
+        scene.close()

@@ -93,6 +93,7 @@ IDLE_STATE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # what a finished trial shows the p
 # Failure reasons are "column: detail"; the results schema counts the part before ":"
 # (flexbench.evaluation.results.FAILURE_REASONS).
 NO_REACHABLE_GRASP = "no_reachable_grasp"
+OFF_PATH = "no grasp stays in IK to {:.0%} open"  # the detail a failed trial gets where path_reachable found none
 
 
 @dataclass
@@ -410,6 +411,15 @@ class Execution:
                               np.full(n, np.nan), self.chi_sum / steps * nan, self.peak * nan,
                               self.force_sum / steps * nan, self.work * nan, self.open_fraction())
 
+    def reasons(self, success: np.ndarray) -> list[str]:
+        """Each trial's failure reason ("" for a success); one that had a grasp but none that IK holds to the
+        success fraction says so (`OFF_PATH`): reach, not grip, is then the likely cause of the loss or timeout."""
+        reasons = ["" if ok else (self.failure[i] or "timeout") for i, ok in enumerate(success)]
+        for i in np.flatnonzero(self.path.chosen < 0):
+            if reasons[i] and not reasons[i].startswith(NO_REACHABLE_GRASP):
+                reasons[i] += ("; " if ":" in reasons[i] else ": ") + OFF_PATH.format(self.config.success_fraction)
+        return reasons
+
     def open_fraction(self) -> np.ndarray:
         return np.clip((self.backend.joint_positions() - self.lower) / (self.upper - self.lower), 0.0, 1.0)
 
@@ -437,7 +447,7 @@ def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, i
         run.grasp()
         axes, origins = run.estimate()
         metrics = run.run_policy(axes, origins)
-        failures = ["" if ok else (run.failure[i] or "timeout") for i, ok in enumerate(metrics.success)]
+        failures = run.reasons(metrics.success)
         if recorder is not None:
             recorder.end_batch(obj, config, yaw, backend.simulator_version(), failures, metrics.chi)
         return TrialBatch(metrics, failures, yaw, backend.simulator_version(), physics=physics.draws)
