@@ -493,14 +493,24 @@ def test_the_robotiq_closes_on_nothing_and_on_a_fixed_box_within_the_velocity_bo
 
 
 def test_the_robotiq_holds_a_free_box_against_gravity():
-    """A free 0.2 kg box 3 cm across, closed on at the TCP and held for 1 s, stays between the pads (within 1 cm);
-    with the loader's mimic tendons it was thrown out (4-7 m away after 1 s)."""
+    """A free 0.2 kg box 3 cm across, closed on at the TCP, stays between the pads (within 1 cm of the TCP) and does
+    not slip in a 1 s hold after (within 1 mm in the TCP's frame); with the loader's mimic tendons it was thrown out
+    (4-7 m away after 1 s). The world shift is no test: the OSC's TCP sags about 1 cm under the unmodelled load."""
     scene, box, hold = robotiq_around_box("ur5e", 0.03, free=True)
     try:
-        start = np.asarray(box.pose.p, dtype=np.float64)
-        worst = close_and_watch(scene, hold)
-        shift = float(np.linalg.norm(np.asarray(box.pose.p, dtype=np.float64) - start))
-        assert shift < 0.01, f"the box moved {shift * 1000:.1f} mm ({worst})"
+        v = scene.robots
+
+        def box_in_tcp() -> np.ndarray:
+            tcp = v.ee_poses()[0]
+            return quat_to_matrix(tcp[None, 3:])[0].T @ (np.asarray(box.pose.p, dtype=np.float64) - tcp[:3])
+
+        worst = close_and_watch(scene, hold, steps=5)
+        closed = box_in_tcp()
+        for _ in range(20):
+            scene.step(hold)
+        slip = float(np.linalg.norm(box_in_tcp() - closed))
+        assert np.linalg.norm(closed) < 0.01, f"the box is {np.linalg.norm(closed) * 1000:.1f} mm from the TCP ({worst})"
+        assert slip < 0.001, f"the box slipped {slip * 1000:.2f} mm between the pads in 1 s"
         assert 0.025 < pad_gap(scene.robots) < 0.031, pad_gap(scene.robots)
     finally:
         scene.close()

@@ -42,13 +42,7 @@ def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
         backend.close()
 
 
-@pytest.mark.parametrize("backend_name", [
-    "mujoco", "pybullet",
-    pytest.param("sapien", marks=pytest.mark.xfail(strict=True, reason=(
-        "SAPIEN's pads' friction creeps at 16 TGS position iterations: the held TCP pushed 13 mm back, the handle "
-        "16.6 mm out in 3 s (1.1 mm, no creep, frictionless); 32 on the arm holds it (1.9 mm) but shoves "
-        "test_backend_sapien's free box 11.4 mm"))),
-])
+@pytest.mark.parametrize("backend_name", ["mujoco", "pybullet", "sapien"])
 def test_the_robotiq_holds_a_handle_where_it_grasped_it(backend_name):
     coupling, drift = held_handle(backend_name)
     assert coupling.max() < 0.01, f"{backend_name}: linkage {coupling.round(4)} rad off its coupling"

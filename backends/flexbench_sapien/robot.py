@@ -9,7 +9,8 @@ Choices (each differs from a SAPIEN / PhysX default):
 - The Robotiq 2F-85's four-bar is closed per side by a PhysX D6 joint (`FOUR_BARS`: the inner knuckle's far end
   pinned to the inner finger; the parallelogram of the other backends' couplings), not by the fixed tendons
   SAPIEN's loader makes of `<mimic>` (undamped 1e5 N m/rad springs), which contact tore apart (3.2 rad on a fixed
-  2 cm box, fingers at 2900 rad/s, pads through the box). Masses and the gripper drive are unchanged.
+  2 cm box, fingers at 2900 rad/s, pads through the box). Masses and the gripper drive are unchanged. Such an arm
+  runs FOUR_BAR_SOLVER_ITERATIONS where it touches objects: at the scene's 16 its pads creep along a held handle.
 - attach is a PhysX D6 joint (`scene.create_drive`) from the TCP link to the instance's target link: linear axes
   locked, rotation held by a stiff slerp drive (WELD_SLERP); detach removes the component.
 - Joints are mapped by name: SAPIEN orders the Robotiq arms' active joints differently from MuJoCo.
@@ -54,6 +55,20 @@ FOUR_BARS = {
     "Robotiq85Gripper": (("left_inner_knuckle_joint", "left_inner_finger_joint"),
                          ("right_inner_knuckle_joint", "right_inner_finger_joint")),
 }
+
+
+# (position, velocity) TGS iterations of an arm whose gripper is in FOUR_BARS, in a scene where it touches objects
+# (CONTACT_SOLVER_ITERATIONS otherwise). At 16/4 the UR5e's Robotiq pads creep along a held handle
+# (tests/test_robotiq_hold.py: the TCP pushed 12.9 mm back, the handle 16.6 mm out in 3 s; coupling 0.001 rad;
+# frictionless pads 1.1 mm), whatever the friction coefficient, pad contact/rest offsets, patch radius or PCM.
+# From 32 position iterations the creep is gone (40: the handle 1.85 mm from its grasp point, the offset the grasp
+# left, +0.03 mm in 3 s; the Kinova3 does not creep either). test_backend_sapien's free box moves 3.5 mm relative
+# to the TCP in the first control step and <= 0.04 mm after at every count, but its world shift is mostly the
+# TCP's sag under the box (10.2 mm static: J M^-1 J^T at the OSC's gains), offset by the OSC's damping of PhysX's
+# joint velocity reads, which in contact are not the motion (still fingers read 4-5 rad/s): 6.0 mm at 16, 23.6 at
+# 24, 11.4 at 32, 10.2 at 36, 8.1 at 38, 7.9 at 40, 8.7 at 42, 11.0 at 44, 12.7 at 64. Cost: the hold test's
+# 3 s of 3 arms 1.1 -> 2.0 s.
+FOUR_BAR_SOLVER_ITERATIONS = (40, 4)
 
 
 def four_bar_corners(art: physx.PhysxArticulation, desc: RobotDescription) -> list[tuple[
@@ -110,6 +125,8 @@ def load_arm(scene: sapien.Scene, desc: RobotDescription, pose: np.ndarray, cont
         joint.set_drive_properties(0.0, 0.0)
         joint.friction = 0.0
     configure_articulation(art, contact)
+    if contact and desc.gripper.name in FOUR_BARS:
+        art.solver_position_iterations, art.solver_velocity_iterations = FOUR_BAR_SOLVER_ITERATIONS
     return art
 
 
