@@ -47,3 +47,46 @@ def test_the_robotiq_holds_a_handle_where_it_grasped_it(backend_name):
     coupling, drift = held_handle(backend_name)
     assert coupling.max() < 0.01, f"{backend_name}: linkage {coupling.round(4)} rad off its coupling"
     assert drift.max() < 0.002, f"{backend_name}: handle {np.round(drift * 1000, 2)} mm from its grasp point"
+
+
+def probed_slide(backend_name: str) -> tuple[list[str], np.ndarray]:
+    """Grasp trashcan_s2_000's handle with a UR5e (3 trials at the executor's yaws) and run the executor's probe; each
+    trial's failure ("" if none) and the worst drift (m) of the TCP on the handle, across the handle's length, from
+    where the probe began (what bends the drawer's line the fit sees)."""
+    objects = load_split_objects("default", "test")
+    index = [o.anno_id for o in objects].index("trashcan_s2_000")
+    config = ExecConfig(robot="ur5e", backend=backend_name, trials=3, seed=0)
+    backend = build_robot_scene(objects[index], config, draw_yaws("prismatic", config, index))
+    try:
+        run = Execution(backend, AnalyticPolicy("prismatic"), config)
+        run.grasp()
+        assert run.active.all(), run.failure
+
+        def tcp_in_link() -> np.ndarray:
+            poses = backend.link_poses()
+            return np.einsum("nji,nj->ni", quat_to_matrix(poses[:, 3:]), run.view.ee_poses()[:, :3] - poses[:, :3])
+
+        start, drift = tcp_in_link(), np.zeros(run.n)
+        step = run.step
+
+        def tracked_step() -> None:
+            step()
+            d = tcp_in_link() - start
+            across = d - np.sum(d * run.grasp_along, axis=1, keepdims=True) * run.grasp_along
+            np.maximum(drift, np.linalg.norm(across, axis=1), out=drift)
+
+        run.step = tracked_step
+        run.estimate()
+        return run.failure, drift
+    finally:
+        backend.close()
+
+
+@pytest.mark.parametrize("backend_name", ["mujoco", "pybullet", "sapien"])
+def test_the_robotiq_probe_draws_a_drawers_line(backend_name):
+    """The probe's pull must not make the handle creep between the pads. Measured: MuJoCo <= 0.39 mm, PyBullet 0.73 mm,
+    SAPIEN 0.25 mm; PyBullet without friction anchors on the fingers 2.09 mm, that trial's line bent into an arc the
+    fit called a hinge."""
+    failures, drift = probed_slide(backend_name)
+    assert failures == ["", "", ""], failures
+    assert drift.max() < 0.001, f"{backend_name}: TCP {np.round(drift * 1000, 2)} mm off where the probe began"

@@ -9,6 +9,9 @@ Choices (each differs from a PyBullet default):
 - The Robotiq 2F-85's coupled linkage (URDF `<mimic>`, which PyBullet ignores) is one `JOINT_GEAR` constraint
   per coupled joint, relating its velocity to the driven joint's and correcting its position (GEAR_ERP); a client
   with such a gripper runs SOLVER_ITERATIONS solver iterations.
+- Every gripper link's contacts carry a friction anchor (FINGER_FRICTION_ANCHOR): a contact point that stays inside
+  its friction cone keeps its anchor on both bodies and its friction rows correct the tangential drift, so a held
+  handle sticks between the pads (static friction) instead of creeping; the pair coefficient is unchanged.
 - attach is a `JOINT_FIXED` constraint from the TCP link to the instance's target link (frames in each link's COM
   frame), maxForce WELD_MAX_FORCE; detach removes it.
 - Reads per arm: `getJointStates`, `getLinkState` (URDF link frame: entries 4 and 5), `calculateJacobian` (its
@@ -37,11 +40,23 @@ GEAR_MAX_FORCE = 1.0e4  # N m: the gear constraints hold the linkage whatever th
 GEAR_ERP = 0.3
 SOLVER_ITERATIONS = 200  # the client's (PyBullet's default 50): the pads' 16 g links against the arm converge slowly
 WELD_MAX_FORCE = 1.0e5  # N: an attach weld holds whatever the arm's motors (at most a few hundred N) pull
+# changeDynamics(frictionAnchor=1) on every gripper link. Bullet's friction rows are velocity-only by default: a contact
+# point's position is re-detected every step and drift already done is never corrected. The Robotiq's squeeze (~15 N a
+# pad) lands on one or two of a pad's manifold points, at offset corners on the two pads, and the solver balances that
+# couple with friction at the cone (|friction| / normal 0.79-0.80 at mu 0.8) while merely holding, so the probe's pull
+# made the handle creep relative to the TCP: 1.2-2.1 mm and up to 3.8 deg (cabinet_s2_000, s2_002), 33 mm along the
+# bar (cabinet_s2_001 at yaw -1.13), bending the drawer's line into an arc (UR5e analytic 3 trials: 7 of 39
+# `wrong_joint_type`; MuJoCo <= 0.13 mm, 0.05 deg). With anchors: <= 0.56 mm, 0.66 deg (besides one transient swing
+# where the UR5e's elbow straightens), no `wrong_joint_type`, 8/39 -> 15/39; the Panda stayed at 22/39. Measured
+# instead: spinning friction for a 20 x 19 mm pad patch (6.7 mm) stopped the pivot, not the slide along the bar;
+# contact stiffness 3e4-1e5 N/m halved the drift; enableSAT changed nothing.
+FINGER_FRICTION_ANCHOR = 1
 
 
 def load_arm(client: int, desc: RobotDescription, pose: np.ndarray, pair_friction: float | None = None) -> int:
-    """One arm at base pose (x, y, z, yaw) in `client`, motors off, damping zero, collision filter and linkage set;
-    with `pair_friction`, every link carries the side friction that gives that pair value against an object."""
+    """One arm at base pose (x, y, z, yaw) in `client`, motors off, damping zero, collision filter, linkage and the
+    gripper links' friction anchors set; with `pair_friction`, every link carries the side friction that gives that
+    pair value against an object."""
     with quiet_c_output():
         body = pybullet.loadURDF(str(export_urdf(desc)), basePosition=pose[:3].tolist(),
                                  baseOrientation=yaw_quat_xyzw(float(pose[3])), useFixedBase=True,
@@ -59,6 +74,9 @@ def load_arm(client: int, desc: RobotDescription, pose: np.ndarray, pair_frictio
         pybullet.setCollisionFilterGroupMask(body, link, ROBOT_GROUP, OBJECT_GROUP, physicsClientId=client)
     if pair_friction is not None:
         set_contact_friction(client, body, pair_friction)
+    for name in gripper_link_names(client, body, index[desc.gripper.root_link]):
+        # a call of its own, like lateralFriction (scene._object_defaults)
+        pybullet.changeDynamics(body, index[name], frictionAnchor=FINGER_FRICTION_ANCHOR, physicsClientId=client)
     for joint, driven, multiplier in desc.gripper.mimic:
         gear = pybullet.createConstraint(body, index[driven], body, index[joint], pybullet.JOINT_GEAR, [1, 0, 0],
                                          [0, 0, 0], [0, 0, 0], physicsClientId=client)
