@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flexbench.backends.base import Backend
 from flexbench.execution.executor import ExecConfig, Execution, build_robot_scene, draw_yaws
 from flexbench.geometry import quat_to_matrix, transform_points
 from flexbench.learn.policy import AnalyticPolicy
@@ -16,10 +17,8 @@ from flexbench.objects.splits import load_split_objects
 HOLD_STEPS = 60  # 3 s at 20 Hz
 
 
-def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp trashcan_s2_000's handle with a UR5e (3 trials at the executor's yaws), hold the TCP still for 3 s;
-    the worst inner-finger coupling error (rad) and the handle's drift from its grasp point along the approach
-    (m, the TCP's z), per trial."""
+def grasped_trashcan(backend_name: str) -> tuple[Backend, Execution]:
+    """trashcan_s2_000's handle grasped by a UR5e in 3 trials at the executor's yaws: the scene and its Execution."""
     objects = load_split_objects("default", "test")
     index = [o.anno_id for o in objects].index("trashcan_s2_000")
     config = ExecConfig(robot="ur5e", backend=backend_name, trials=3, seed=0)
@@ -28,6 +27,18 @@ def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
         run = Execution(backend, AnalyticPolicy("prismatic"), config)
         run.grasp()
         assert run.active.all(), run.failure
+    except BaseException:
+        backend.close()
+        raise
+    return backend, run
+
+
+def held_handle(backend_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp trashcan_s2_000's handle with a UR5e (3 trials at the executor's yaws), hold the TCP still for 3 s;
+    the worst inner-finger coupling error (rad) and the handle's drift from its grasp point along the approach
+    (m, the TCP's z), per trial."""
+    backend, run = grasped_trashcan(backend_name)
+    try:
         view, gripper = run.view, run.view.description.gripper
         hold = view.ee_poses().copy()
         for _ in range(HOLD_STEPS):
@@ -53,14 +64,8 @@ def probed_slide(backend_name: str) -> tuple[list[str], np.ndarray]:
     """Grasp trashcan_s2_000's handle with a UR5e (3 trials at the executor's yaws) and run the executor's probe; each
     trial's failure ("" if none) and the worst drift (m) of the TCP on the handle, across the handle's length, from
     where the probe began (what bends the drawer's line the fit sees)."""
-    objects = load_split_objects("default", "test")
-    index = [o.anno_id for o in objects].index("trashcan_s2_000")
-    config = ExecConfig(robot="ur5e", backend=backend_name, trials=3, seed=0)
-    backend = build_robot_scene(objects[index], config, draw_yaws("prismatic", config, index))
+    backend, run = grasped_trashcan(backend_name)
     try:
-        run = Execution(backend, AnalyticPolicy("prismatic"), config)
-        run.grasp()
-        assert run.active.all(), run.failure
 
         def tcp_in_link() -> np.ndarray:
             poses = backend.link_poses()
