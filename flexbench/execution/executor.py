@@ -27,8 +27,9 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    from the estimated axis]), each force F turned into the OSC target eef + FORCE_TO_OFFSET * F (the authors' code
    uses 0.1 with robosuite's delta scaling; here 0.005 m/N, so the 5 N cap commands 2.5 cm, which the OSC's kp 150
    turns into ~10 N at the handle against a stalled part, within what the pads' friction holds), the hand's
-   orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide), the OSC's
-   null-space posture the grasp path's configuration nearest the TCP (`follow_path`; home without a path); until
+   orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide), its roll about the
+   held bar left free (`free_about_bar`), the OSC's null-space posture the grasp path's configuration nearest the
+   TCP (`follow_path`; home without a path); until
    >= `success_fraction` of the range (success) or `episode_steps` (`timeout`). The TCP drifting
    GRASP_LOST_DISTANCE m from its grasp point on the link (across the handle's length), or the gripper closing on
    nothing, is `grasp_lost`; an arm beyond the velocity bound is `sim_error: unstable`.
@@ -50,7 +51,7 @@ from flexbench.estimation import EstimationError, FitConfig, estimate_joint, set
 from flexbench.estimation.probe import ProbeConfig
 from flexbench.evaluation.metrics import EpisodeMetrics
 from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspCandidate, GraspError, first_reachable,
-                                      propose_grasps)
+                                      propose_grasps, rotation_vector)
 from flexbench.execution.path import path_reachable
 from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
@@ -382,6 +383,7 @@ class Execution:
                                                    np.sum(self.radial0 * radial, axis=1)), 0.0)
         turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
         quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
+        quat = free_about_bar(quat, view.ee_poses()[:, 3:])
         self.follow_path(p)
         self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
         self.step()
@@ -422,6 +424,22 @@ class Execution:
 
     def open_fraction(self) -> np.ndarray:
         return np.clip((self.backend.joint_positions() - self.lower) / (self.upper - self.lower), 0.0, 1.0)
+
+
+def free_about_bar(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Orientation targets (N, 4) w, x, y, z: `target` less its rotation from `current` about each hand's y axis
+    (the TCP frame has z along the approach and x along the jaws' closing line, so y runs along the held bar). Two
+    jaws on a bar resist a roll about it only by friction times the bar's half-thickness (~0.15 N m at the
+    Robotiq's ~12 N per pad); the OSC turning the hand by the estimated angle, 2-3 deg behind the door's true one,
+    built a 5-8 deg roll that unloaded one Robotiq pad (its fingers are driven apart, one opened as the other
+    closed) and the bar rolled out within ~5 steps (MuJoCo, UR5e). With the roll free the bar turns between the
+    pads as in a pivot grip (the hand keeps its roll; the OSC's damping stays) and the squeeze holds."""
+    rv = rotation_vector(target, current)  # world frame
+    along = quat_rotate(current, np.tile([0.0, 1.0, 0.0], (len(current), 1)))
+    rv = rv - np.sum(rv * along, axis=1, keepdims=True) * along
+    a = np.linalg.norm(rv, axis=1, keepdims=True)
+    step = np.concatenate([np.cos(a / 2), np.sin(a / 2) * rv / np.maximum(a, 1e-12)], axis=1)
+    return relative_quat(step, current * np.array([1.0, -1.0, -1.0, -1.0]))  # step * current
 
 
 def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, index: int = 0,
