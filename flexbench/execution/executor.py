@@ -28,7 +28,7 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    uses 0.1 with robosuite's delta scaling; here 0.005 m/N, so the 5 N cap commands 2.5 cm, which the OSC's kp 150
    turns into ~10 N at the handle against a stalled part, within what the pads' friction holds), the hand's
    orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide), its roll about the
-   held bar left free (`free_about_bar`), the OSC's null-space posture the grasp path's configuration nearest the
+   held bar left free for FREE_ROLL_GRIPPERS (`free_about_bar`), the OSC's null-space posture the grasp path's configuration nearest the
    TCP (`follow_path`; home without a path); until
    >= `success_fraction` of the range (success) or `episode_steps` (`timeout`). The TCP drifting
    GRASP_LOST_DISTANCE m from its grasp point on the link (across the handle's length), or the gripper closing on
@@ -94,6 +94,11 @@ IDLE_STATE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # what a finished trial shows the p
 # Failure reasons are "column: detail"; the results schema counts the part before ":"
 # (flexbench.evaluation.results.FAILURE_REASONS).
 NO_REACHABLE_GRASP = "no_reachable_grasp"
+# grippers whose roll about the held bar the policy phase leaves free (free_about_bar): the Robotiq 2F-85's two soft
+# finger drives let a roll open one jaw as it closes the other (UR5e 15 -> 19 of 39 on MuJoCo, 15 -> 21 PyBullet, 16
+# -> 19 SAPIEN). The Panda's rigid fingers resist it with their own bodies: free, it gained 1 of 39 on the test split
+# but lost 2 of 3 on the real 7179's bottom-hinged door (MuJoCo), so its roll follows the estimated turn.
+FREE_ROLL_GRIPPERS = frozenset({"Robotiq85Gripper"})
 OFF_PATH = "no grasp stays in IK to {:.0%} open"  # the detail a failed trial gets where path_reachable found none
 
 
@@ -190,6 +195,7 @@ class Execution:
                  recorder: RobotRecorder | None = None) -> None:
         self.backend, self.policy, self.config, self.recorder = backend, policy, config, recorder
         self.view = backend.robots
+        self.free_roll = self.view.description.gripper.name in FREE_ROLL_GRIPPERS
         self.n = backend.num_instances
         self.osc = OSC(self.view)
         self.failure = [""] * self.n
@@ -383,7 +389,8 @@ class Execution:
                                                    np.sum(self.radial0 * radial, axis=1)), 0.0)
         turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
         quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
-        quat = free_about_bar(quat, view.ee_poses()[:, 3:])
+        if self.free_roll:
+            quat = free_about_bar(quat, view.ee_poses()[:, 3:])
         self.follow_path(p)
         self.osc.set_targets(*self.hold_inactive(p + FORCE_TO_OFFSET * force, quat))
         self.step()
