@@ -41,6 +41,13 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + cross(u, t)
 
 
+def rotation_vector_quat(rv: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4), w, x, y, z, of rotation vectors rv (..., 3) (axis x angle, rad)."""
+    angle = np.linalg.norm(rv, axis=-1, keepdims=True)
+    scale = np.divide(np.sin(angle / 2), angle, out=np.full_like(angle, 0.5), where=angle > 1e-12)
+    return np.concatenate([np.cos(angle / 2), scale * rv], axis=-1)
+
+
 def transform_points(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     """World positions (..., 3) of frame-local points (..., 3) under poses (..., 7) = x, y, z, qw, qx, qy, qz."""
     poses = np.asarray(poses, dtype=np.float64)

@@ -275,17 +275,15 @@ def test_the_hands_roll_about_the_held_bar_is_left_free():
     from flexbench.control.osc import relative_quat
     from flexbench.execution.executor import free_about_bar
     from flexbench.execution.grasp import rotation_vector
+    from flexbench.geometry import rotation_vector_quat
 
-    def about(axis, angle):
-        return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * np.asarray(axis, dtype=float)])
-
-    current = np.array([about([0.0, 0.0, 1.0], 0.7), about([1.0, 1.0, 0.0] / np.sqrt(2), -1.1)])
+    current = rotation_vector_quat(np.array([[0.0, 0.0, 0.7], [-1.1 / np.sqrt(2), -1.1 / np.sqrt(2), 0.0]]))
     y = np.array([quat_to_matrix(q[None])[0][:, 1] for q in current])
     x = np.array([quat_to_matrix(q[None])[0][:, 0] for q in current])
     rotvec = 0.4 * y + 0.2 * x
-    step = np.array([about(v / np.linalg.norm(v), np.linalg.norm(v)) for v in rotvec])
+    step = rotation_vector_quat(rotvec)
     target = relative_quat(step, current * np.array([1.0, -1.0, -1.0, -1.0]))  # step * current
     freed = free_about_bar(target, current)
     assert np.allclose(rotation_vector(freed, current), 0.2 * x, atol=1e-9)
-    no_roll = relative_quat(np.array([about(v, 0.2) for v in x]), current * np.array([1.0, -1.0, -1.0, -1.0]))
+    no_roll = relative_quat(rotation_vector_quat(0.2 * x), current * np.array([1.0, -1.0, -1.0, -1.0]))
     assert np.allclose(np.abs(np.sum(free_about_bar(no_roll, current) * no_roll, axis=1)), 1.0)

@@ -220,7 +220,6 @@ class MujocoRobotView(RobotView):
                     self._contact_force[arm] += sign * (contact.frame.reshape(3, 3).T @ self._wrench[:3])
         return self._contact_force
 
-
     def object_penetration(self) -> np.ndarray:
         # mj_fwdPosition's collision pass lists every contact of the state as it is (dist < 0: penetration; geom
         # margins are 0, so nothing farther is listed); qpos and qvel are untouched

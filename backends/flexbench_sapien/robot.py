@@ -244,7 +244,6 @@ class SapienRobotView(RobotView):
                     self._contact_force[arm] += sign * impulse / dt
         return self._contact_force
 
-
     def object_penetration(self) -> np.ndarray:
         # PhysX finds contacts only in a step: the system's state is packed, stepped once, its contacts read
         # (separation < 0: penetration) and the state unpacked again

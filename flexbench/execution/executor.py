@@ -28,8 +28,8 @@ Phases (control steps at 20 Hz, 25 OSC substeps each):
    uses 0.1 with robosuite's delta scaling; here 0.005 m/N, so the 5 N cap commands 2.5 cm, which the OSC's kp 150
    turns into ~10 N at the handle against a stalled part, within what the pads' friction holds), the hand's
    orientation turned by the angle the TCP has swept about the estimated hinge (held for a slide), its roll about the
-   held bar left free for FREE_ROLL_GRIPPERS (`free_about_bar`), the OSC's null-space posture the grasp path's configuration nearest the
-   TCP (`follow_path`; home without a path); until
+   held bar left free for FREE_ROLL_GRIPPERS (`free_about_bar`), the OSC's null-space posture the grasp path's
+   configuration nearest the TCP (`follow_path`; home without a path); until
    >= `success_fraction` of the range (success) or `episode_steps` (`timeout`). The TCP drifting
    GRASP_LOST_DISTANCE m from its grasp point on the link (across the handle's length), or the gripper closing on
    nothing, is `grasp_lost`; an arm beyond the velocity bound is `sim_error: unstable`.
@@ -55,7 +55,7 @@ from flexbench.execution.grasp import (GRIPPER_STROKE, GRIPPER_TIP, GraspCandida
 from flexbench.execution.path import path_reachable
 from flexbench.execution.profile import TrialPhysics, scene_mode
 from flexbench.control.osc import relative_quat
-from flexbench.geometry import cross, quat_rotate, transform_points
+from flexbench.geometry import cross, quat_rotate, rotation_vector_quat, transform_points
 from flexbench.learn.policy import Policy
 from flexbench.objects.model import ArticulatedObject
 from flexbench.profiles import ProfileError, load_profile
@@ -387,7 +387,7 @@ class Execution:
         # the hand turns with the estimated hinge: the angle the TCP has swept about the estimated axis
         angle = np.where(self.revolute, np.arctan2(np.sum(cross(self.radial0, radial) * axes, axis=1),
                                                    np.sum(self.radial0 * radial, axis=1)), 0.0)
-        turn = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axes], axis=1)
+        turn = rotation_vector_quat(angle[:, None] * axes)
         quat = relative_quat(turn, self.quat0 * np.array([1.0, -1.0, -1.0, -1.0]))  # turn * quat0
         if self.free_roll:
             quat = free_about_bar(quat, view.ee_poses()[:, 3:])
@@ -444,9 +444,7 @@ def free_about_bar(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     rv = rotation_vector(target, current)  # world frame
     along = quat_rotate(current, np.tile([0.0, 1.0, 0.0], (len(current), 1)))
     rv = rv - np.sum(rv * along, axis=1, keepdims=True) * along
-    a = np.linalg.norm(rv, axis=1, keepdims=True)
-    step = np.concatenate([np.cos(a / 2), np.sin(a / 2) * rv / np.maximum(a, 1e-12)], axis=1)
-    return relative_quat(step, current * np.array([1.0, -1.0, -1.0, -1.0]))  # step * current
+    return relative_quat(rotation_vector_quat(rv), current * np.array([1.0, -1.0, -1.0, -1.0]))  # step * current
 
 
 def execute_object(policy: Policy, obj: ArticulatedObject, config: ExecConfig, index: int = 0,
